@@ -1,0 +1,117 @@
+"""The one wire codec: msgpack with numpy arrays carried as raw buffers.
+
+An array is packed as ``{"__nd__": dtype, "shape": [...], "data": <bin>}``: the packer reads the
+array's memory directly (a ``memoryview``, no Python list), and the decoder wraps the received
+bytes with ``np.frombuffer`` (no copy; the array is read-only, which stage cores respect).
+Only plain numeric dtypes are accepted, so a payload can never smuggle in an object array.
+
+``decode`` is the validation gate of every service: anything wrong with a payload -- not msgpack,
+not a map, another schema, another version, a field that fails its schema -- raises
+``MessageError`` with a one-line reason that the service logs and counts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from enum import Enum
+from typing import Any, TypeVar
+
+import msgpack
+import numpy as np
+from pydantic import BaseModel, ValidationError
+
+from .schemas import ALLOWED_DTYPES, Message
+
+M = TypeVar("M", bound=Message)
+
+MAX_PAYLOAD_BYTES = 64 * 1024 * 1024
+"""Largest payload accepted (a 4000x4000 costmap is 16 MB)."""
+
+
+class MessageError(ValueError):
+    """A payload that is not a valid message of the expected schema; ``reason`` is a short tag."""
+
+    def __init__(self, reason: str, detail: str = ""):
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+        self.reason = reason
+        self.detail = detail
+
+
+def _plain(value: Any) -> Any:
+    """Turn models, dataclasses and enums into msgpack-ready values, leaving arrays alone."""
+    if isinstance(value, BaseModel):
+        return {k: _plain(getattr(value, k)) for k in type(value).model_fields}
+    if isinstance(value, np.ndarray):
+        return value
+    if isinstance(value, Enum):
+        return value.value
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _default(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        arr = np.ascontiguousarray(obj)
+        if arr.dtype.str not in ALLOWED_DTYPES:
+            raise TypeError(f"dtype {arr.dtype} cannot be sent")
+        return {"__nd__": arr.dtype.str, "shape": list(arr.shape), "data": memoryview(arr).cast("B")}
+    raise TypeError(f"cannot encode {type(obj).__name__}")
+
+
+def _object_hook(obj: dict) -> Any:
+    dtype = obj.get("__nd__")
+    if dtype is None:
+        return obj
+    if dtype not in ALLOWED_DTYPES:
+        raise MessageError("bad_array", f"dtype {dtype!r} not allowed")
+    shape = obj.get("shape")
+    data = obj.get("data")
+    if not isinstance(shape, list) or not all(isinstance(s, int) and s >= 0 for s in shape):
+        raise MessageError("bad_array", "shape must be a list of non-negative ints")
+    if not isinstance(data, bytes | bytearray):
+        raise MessageError("bad_array", "array data must be binary")
+    dt = np.dtype(dtype)
+    if int(np.prod(shape, dtype=np.int64)) * dt.itemsize != len(data):
+        raise MessageError("bad_array", "array data length does not match its shape")
+    return np.frombuffer(data, dtype=dt).reshape(shape)
+
+
+def encode(msg: Message) -> bytes:
+    """Serialize a message with its schema name and version."""
+    body = _plain(msg)
+    return msgpack.packb(
+        {"schema": msg.SCHEMA, "v": msg.VERSION, "body": body}, default=_default, use_bin_type=True
+    )
+
+
+def decode(payload: bytes | bytearray | memoryview, expected: type[M]) -> M:
+    """Parse and validate ``payload`` as ``expected``; raise ``MessageError`` on any fault."""
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        raise MessageError("too_large", f"{len(payload)} bytes")
+    try:
+        raw = msgpack.unpackb(payload, object_hook=_object_hook, raw=False, strict_map_key=True)
+    except MessageError:
+        raise
+    except Exception as exc:  # msgpack raises several unrelated types on garbage
+        raise MessageError("not_msgpack", type(exc).__name__) from None
+    if not isinstance(raw, dict) or not {"schema", "v", "body"} <= raw.keys():
+        raise MessageError("no_envelope", "payload is not a navpatch message envelope")
+    if raw["schema"] != expected.SCHEMA:
+        raise MessageError("wrong_schema", f"got {raw['schema']!r}, expected {expected.SCHEMA!r}")
+    if raw["v"] != expected.VERSION:
+        raise MessageError("wrong_version", f"got v{raw['v']!r}, expected v{expected.VERSION}")
+    if not isinstance(raw["body"], dict):
+        raise MessageError("bad_body", "message body is not a map")
+    try:
+        return expected.model_validate(raw["body"])
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(p) for p in first.get("loc", ()))
+        raise MessageError("invalid", f"{where}: {first.get('msg', '')}"[:200]) from None

@@ -1,0 +1,345 @@
+"""The versioned message schemas of the NavPatch graph, one class per edge.
+
+Sensors in (``RgbImage``, ``DepthImage``, ``LidarScan``, ``Pose``), then one message per stage:
+``ProposalSet`` (vlm), ``Detections`` (grounding), ``ObservationSet`` (geometry), ``PatchEvent``
+and ``PatchSet`` (patches), ``Costmap`` (fusion), ``OccupancyGrid`` (bridge), and the
+``Heartbeat`` every service sends. Masks travel as packed bits, regions as cell indices inside
+their lattice bounding box; arrays stay numpy from end to end (see ``codec``).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from .grid import GridSpec, Region
+from .schemas import (
+    Action,
+    ExtendMode,
+    ExtentLevel,
+    FiniteFloat,
+    Intrinsics,
+    Message,
+    Modality,
+    Model,
+    PatchEventKind,
+    Transform,
+    ndarray,
+)
+
+Unit = Annotated[float, Field(ge=0.0, le=1.0)]
+
+# sensors ----------------------------------------------------------------------------------------
+
+
+class RgbImage(Message):
+    SCHEMA = "navpatch.rgb_image"
+    seq: int = Field(ge=0)
+    intrinsics: Intrinsics
+    extrinsic: Transform = Field(description="camera optical frame pose in base_link")
+    image: ndarray("u1", ndim=3, last=3)
+
+    @model_validator(mode="after")
+    def _size_matches(self):
+        h, w = self.image.shape[:2]
+        if (w, h) != (self.intrinsics.width, self.intrinsics.height):
+            raise ValueError(f"image {w}x{h} does not match intrinsics size")
+        return self
+
+
+class DepthImage(Message):
+    """Depth aligned to the RGB image, metres; 0, NaN and inf mark invalid pixels."""
+
+    SCHEMA = "navpatch.depth_image"
+    intrinsics: Intrinsics
+    extrinsic: Transform
+    depth_m: ndarray("f4", ndim=2)
+
+    @model_validator(mode="after")
+    def _size_matches(self):
+        h, w = self.depth_m.shape
+        if (w, h) != (self.intrinsics.width, self.intrinsics.height):
+            raise ValueError(f"depth {w}x{h} does not match intrinsics size")
+        return self
+
+
+class LidarScan(Message):
+    """One LiDAR sweep in the sensor frame; every point must be finite."""
+
+    SCHEMA = "navpatch.lidar_scan"
+    extrinsic: Transform = Field(description="lidar frame pose in base_link")
+    points: ndarray("f4", ndim=2, last=3, finite=True)
+
+
+class Pose(Message):
+    """Robot base pose in ``frame_id`` (the map)."""
+
+    SCHEMA = "navpatch.pose"
+    child_frame_id: str = "base_link"
+    pose: Transform
+
+
+# vlm ---------------------------------------------------------------------------------------------
+
+
+class Proposal(Model):
+    """One category-level correction proposal of the VLM."""
+
+    category: str = Field(min_length=1, max_length=64)
+    phrase: str = Field(min_length=1, max_length=128)
+    action: Action
+    confidence: Unit
+    mode: ExtendMode | None = None
+    extent: ExtentLevel | None = None
+
+    @model_validator(mode="after")
+    def _extend_fields(self):
+        if self.action is Action.EXTEND and (self.mode is None or self.extent is None):
+            raise ValueError("an EXTEND proposal needs a mode and an extent")
+        if self.action is not Action.EXTEND:
+            self.mode = None
+            self.extent = None
+        return self
+
+
+class ProposalSet(Message):
+    """The active proposals: at most one per category, replacing the previous set whole."""
+
+    SCHEMA = "navpatch.proposal_set"
+    seq: int = Field(ge=0)
+    valid_from: FiniteFloat = Field(description="sensor time from which the set applies")
+    source: str = "scripted"
+    proposals: list[Proposal] = Field(max_length=64)
+
+    @model_validator(mode="after")
+    def _one_per_category(self):
+        cats = [p.category for p in self.proposals]
+        if len(cats) != len(set(cats)):
+            raise ValueError("a proposal set holds at most one proposal per category")
+        return self
+
+
+# grounding -------------------------------------------------------------------------------------
+
+
+class Mask(Model):
+    """A binary image mask as packed bits (row-major, numpy's big bit order)."""
+
+    height: int = Field(gt=0)
+    width: int = Field(gt=0)
+    bits: ndarray("u1", ndim=1)
+
+    @model_validator(mode="after")
+    def _length(self):
+        if self.bits.size != (self.height * self.width + 7) // 8:
+            raise ValueError("mask bit count does not match its size")
+        return self
+
+    @classmethod
+    def from_array(cls, mask: np.ndarray) -> Mask:
+        m = np.asarray(mask, dtype=bool)
+        return cls(height=m.shape[0], width=m.shape[1], bits=np.packbits(m.ravel()))
+
+    def to_array(self) -> np.ndarray:
+        n = self.height * self.width
+        return np.unpackbits(self.bits, count=n).view(bool).reshape(self.height, self.width)
+
+
+class Detection(Model):
+    """One detected instance: box (x0, y0, x1, y1 pixels), mask, and its proposal's action."""
+
+    box: tuple[FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat]
+    mask: Mask
+    phrase: str
+    category: str
+    action: Action
+    mode: ExtendMode | None = None
+    extent: ExtentLevel | None = None
+    score: Unit
+
+
+class Detections(Message):
+    """Every detection in one RGB frame (an empty list is a valid answer)."""
+
+    SCHEMA = "navpatch.detections"
+    image_seq: int = Field(ge=0)
+    image_width: int = Field(gt=0)
+    image_height: int = Field(gt=0)
+    intrinsics: Intrinsics = Field(description="of the RGB image (depth is aligned to it)")
+    camera_extrinsic: Transform = Field(description="camera optical frame pose in base_link")
+    proposal_seq: int = Field(ge=-1, description="proposal set used; -1 when none was active")
+    detections: list[Detection] = Field(max_length=256)
+
+    @model_validator(mode="after")
+    def _mask_sizes(self):
+        for d in self.detections:
+            if (d.mask.width, d.mask.height) != (self.image_width, self.image_height):
+                raise ValueError("a detection mask does not match the image size")
+        return self
+
+
+# geometry ---------------------------------------------------------------------------------------
+
+
+class RegionMsg(Model):
+    """A ``Region`` on the wire: flat cell indices inside its lattice bounding box."""
+
+    frame_id: str = "map"
+    resolution_m: FiniteFloat = Field(gt=0)
+    i0: int
+    j0: int
+    width: int = Field(ge=0)
+    height: int = Field(ge=0)
+    indices: ndarray("u4", ndim=1)
+
+    @model_validator(mode="after")
+    def _inside(self):
+        if self.indices.size and int(self.indices.max()) >= self.width * self.height:
+            raise ValueError("region index outside its bounding box")
+        return self
+
+    @classmethod
+    def from_region(cls, region: Region) -> RegionMsg:
+        i0, j0, w, h = region.bbox()
+        idx = (region.cells[:, 1] - j0).astype(np.int64) * w + (region.cells[:, 0] - i0)
+        return cls(
+            frame_id=region.frame_id, resolution_m=region.resolution_m,
+            i0=i0, j0=j0, width=w, height=h, indices=idx.astype(np.uint32),
+        )  # fmt: skip
+
+    def to_region(self) -> Region:
+        idx = self.indices.astype(np.int64)
+        cells = np.stack([idx % max(self.width, 1) + self.i0, idx // max(self.width, 1) + self.j0], 1)
+        return Region.from_cells(cells, self.resolution_m, self.frame_id)
+
+
+class ModalityObservation(Model):
+    """One modality's 3D support for an instance and its quality terms (SPEC quality)."""
+
+    modality: Modality
+    n_tot_px: int = Field(ge=0)
+    n_int_px: int = Field(ge=0)
+    n_cand: int = Field(ge=0)
+    n_clu: int = Field(ge=0)
+    q_bnd: Unit
+    q_pts: Unit
+    q_clu: Unit
+    q: Unit
+    passed: bool
+    region: RegionMsg | None = None
+
+
+class InstanceObservation(Model):
+    """What geometry made of one detection: per-modality terms, admitted region and weight."""
+
+    detection_index: int = Field(ge=0)
+    category: str
+    phrase: str
+    action: Action
+    mode: ExtendMode | None = None
+    extent: ExtentLevel | None = None
+    score: Unit
+    modalities: list[ModalityObservation]
+    admitted: bool
+    region: RegionMsg | None = Field(None, description="union of the passing modalities' regions")
+    candidate_region: RegionMsg | None = Field(
+        None, description="union of all modalities' regions, admitted or not (for association)"
+    )
+    weight: Unit = 0.0
+    anchor_xy: tuple[FiniteFloat, FiniteFloat] | None = None
+
+
+class ObservationSet(Message):
+    """Every instance observation of one detection frame, in the map frame."""
+
+    SCHEMA = "navpatch.observation_set"
+    image_seq: int = Field(ge=0)
+    robot_xy: tuple[FiniteFloat, FiniteFloat]
+    observations: list[InstanceObservation]
+
+
+# patches ----------------------------------------------------------------------------------------
+
+
+class Patch(Model):
+    """A committed correction patch of one instance."""
+
+    instance_id: int = Field(ge=0)
+    category: str
+    action: Action
+    mode: ExtendMode | None = None
+    extent: ExtentLevel | None = None
+    region: RegionMsg
+    anchor_xy: tuple[FiniteFloat, FiniteFloat]
+    committed_at: FiniteFloat
+    updated_at: FiniteFloat
+    expires_at: FiniteFloat
+    revision: int = Field(0, ge=0, description="0 at COMMIT, +1 at each REPLACE")
+
+
+class PatchEvent(Message):
+    SCHEMA = "navpatch.patch_event"
+    kind: PatchEventKind
+    patch: Patch
+    reason: str = ""
+
+
+class PatchSet(Message):
+    """The full active patch set after processing the observation set of ``stamp``."""
+
+    SCHEMA = "navpatch.patch_set"
+    seq: int = Field(ge=0)
+    strategy: str
+    patches: list[Patch]
+
+
+# fusion and bridge -----------------------------------------------------------------------------
+
+
+class Costmap(Message):
+    """The corrected costmap in Nav2 cost values (0 free .. 253 inscribed, 254 lethal, 255)."""
+
+    SCHEMA = "navpatch.costmap"
+    seq: int = Field(ge=0)
+    grid: GridSpec
+    data: ndarray("u1", ndim=2)
+    n_patches: int = Field(0, ge=0)
+
+    @model_validator(mode="after")
+    def _shape(self):
+        if self.data.shape != self.grid.shape:
+            raise ValueError(f"costmap data {self.data.shape} does not match grid {self.grid.shape}")
+        return self
+
+
+class OccupancyGrid(Message):
+    """ROS-style occupancy values (-1 unknown, 0..100) on a grid, as Nav2 publishes them."""
+
+    SCHEMA = "navpatch.occupancy_grid"
+    seq: int = Field(ge=0)
+    grid: GridSpec
+    data: ndarray("i1", ndim=2)
+
+
+class Heartbeat(Message):
+    """Liveness and health of one service; ``stamp`` here is the wall clock of the service."""
+
+    SCHEMA = "navpatch.heartbeat"
+    service: str
+    worker: str = "0"
+    uptime_s: FiniteFloat
+    counters: dict[str, int]
+    processing_ms_median: FiniteFloat = 0.0
+    processing_ms_p99: FiniteFloat = 0.0
+    last_stamp: FiniteFloat | None = Field(None, description="newest sensor stamp processed")
+
+
+MESSAGE_TYPES: dict[str, type[Message]] = {
+    cls.SCHEMA: cls
+    for cls in (
+        RgbImage, DepthImage, LidarScan, Pose, ProposalSet, Detections, ObservationSet,
+        PatchEvent, PatchSet, Costmap, OccupancyGrid, Heartbeat,
+    )
+}  # fmt: skip

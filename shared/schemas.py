@@ -1,0 +1,182 @@
+"""Building blocks of the message schemas: the base message, enums, arrays, geometry.
+
+Every message on the bus is a ``Message``: a pydantic model that names its schema and version,
+carries the sensor-time ``stamp`` (seconds) of the data it describes and the ``frame_id`` that data
+is expressed in. Arrays are plain ``numpy`` arrays validated for dtype and shape, so a stage core
+works on the decoded message directly without a second set of types.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import Enum
+from typing import Annotated, Any, ClassVar
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic.functional_validators import BeforeValidator
+
+SCHEMA_VERSION = 1
+"""Version of every schema in this module; a decoder refuses any other."""
+
+
+class Action(str, Enum):
+    """The map action a VLM proposal asks for (SPEC: ADD, REMOVE, EXTEND)."""
+
+    ADD = "ADD"
+    REMOVE = "REMOVE"
+    EXTEND = "EXTEND"
+
+
+class ExtendMode(str, Enum):
+    """Shape of an EXTEND keep-out region (SPEC: AROUND, ACROSS, BEHIND)."""
+
+    AROUND = "AROUND"
+    ACROSS = "ACROSS"
+    BEHIND = "BEHIND"
+
+
+class ExtentLevel(str, Enum):
+    """Predefined EXTEND extent levels; their metres live in the geometry config."""
+
+    SMALL = "small"
+    MEDIUM = "medium"
+    LARGE = "large"
+
+
+class Modality(str, Enum):
+    """The two 3D-support modalities of SPEC's quality filter."""
+
+    LIDAR = "lidar"
+    DEPTH = "depth"
+
+
+class PatchEventKind(str, Enum):
+    COMMIT = "COMMIT"
+    REPLACE = "REPLACE"
+    REVOKE = "REVOKE"
+
+
+ALLOWED_DTYPES = frozenset(
+    np.dtype(d).str for d in ("?", "u1", "i1", "u2", "i2", "u4", "i4", "u8", "i8", "f4", "f8")
+)
+
+
+def ndarray(dtype: str, ndim: int | None = None, last: int | None = None, finite: bool = False):
+    """Annotated numpy field: coerces to ``dtype`` and checks ``ndim``, the last axis, finiteness."""
+    want = np.dtype(dtype)
+
+    def check(value: Any) -> np.ndarray:
+        arr = value if isinstance(value, np.ndarray) else np.asarray(value)
+        if arr.dtype == object:
+            raise ValueError("object arrays are not allowed")
+        if arr.dtype != want:
+            if arr.dtype.kind not in "biuf":
+                raise ValueError(f"expected a numeric array of {want}, got {arr.dtype}")
+            arr = arr.astype(want)
+        if ndim is not None and arr.ndim != ndim:
+            raise ValueError(f"expected a {ndim}-D array, got shape {arr.shape}")
+        if last is not None and (arr.ndim == 0 or arr.shape[-1] != last):
+            raise ValueError(f"expected last axis of length {last}, got shape {arr.shape}")
+        if finite and want.kind == "f" and not np.isfinite(arr).all():
+            raise ValueError("array holds NaN or infinite values")
+        return arr
+
+    return Annotated[np.ndarray, BeforeValidator(check)]
+
+
+def _finite(v: float) -> float:
+    if not math.isfinite(v):
+        raise ValueError("must be finite")
+    return v
+
+
+FiniteFloat = Annotated[float, BeforeValidator(lambda v: _finite(float(v)))]
+
+
+class Model(BaseModel):
+    """Base of every schema part: strict about unknown fields, numpy arrays allowed."""
+
+    model_config = ConfigDict(arbitrary_types_allowed=True, extra="forbid", frozen=False)
+
+
+class Message(Model):
+    """A top-level bus message: schema name and version, sensor-time stamp, frame id."""
+
+    SCHEMA: ClassVar[str] = "navpatch.message"
+    VERSION: ClassVar[int] = SCHEMA_VERSION
+
+    stamp: FiniteFloat = Field(description="sensor time of the data, seconds")
+    frame_id: str = Field(min_length=1)
+
+    @field_validator("stamp")
+    @classmethod
+    def _stamp_non_negative(cls, v: float) -> float:
+        if v < 0:
+            raise ValueError("stamp must be >= 0")
+        return v
+
+
+class Intrinsics(Model):
+    """Pinhole intrinsics of an image, in pixels."""
+
+    fx: FiniteFloat = Field(gt=0)
+    fy: FiniteFloat = Field(gt=0)
+    cx: FiniteFloat
+    cy: FiniteFloat
+    width: int = Field(gt=0)
+    height: int = Field(gt=0)
+
+
+class Transform(Model):
+    """A rigid transform: ``translation`` (m) and unit quaternion ``rotation`` (x, y, z, w).
+
+    As a pose of frame B in frame A it maps B coordinates to A: ``p_A = R p_B + t``.
+    """
+
+    translation: tuple[FiniteFloat, FiniteFloat, FiniteFloat] = (0.0, 0.0, 0.0)
+    rotation: tuple[FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat] = (0.0, 0.0, 0.0, 1.0)
+
+    @field_validator("rotation")
+    @classmethod
+    def _unit_quaternion(cls, q: tuple[float, float, float, float]):
+        n = math.sqrt(sum(c * c for c in q))
+        if not 0.9 < n < 1.1:
+            raise ValueError(f"rotation must be a unit quaternion, norm is {n:.3f}")
+        return tuple(c / n for c in q)
+
+    def matrix(self) -> np.ndarray:
+        """4x4 homogeneous matrix."""
+        x, y, z, w = self.rotation
+        m = np.eye(4)
+        m[:3, :3] = [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+        m[:3, 3] = self.translation
+        return m
+
+    @classmethod
+    def from_matrix(cls, m: np.ndarray) -> Transform:
+        r = np.asarray(m, dtype=np.float64)[:3, :3]
+        t = np.asarray(m, dtype=np.float64)[:3, 3]
+        w = math.sqrt(max(0.0, 1 + r[0, 0] + r[1, 1] + r[2, 2])) / 2
+        x = math.sqrt(max(0.0, 1 + r[0, 0] - r[1, 1] - r[2, 2])) / 2
+        y = math.sqrt(max(0.0, 1 - r[0, 0] + r[1, 1] - r[2, 2])) / 2
+        z = math.sqrt(max(0.0, 1 - r[0, 0] - r[1, 1] + r[2, 2])) / 2
+        x = math.copysign(x, r[2, 1] - r[1, 2])
+        y = math.copysign(y, r[0, 2] - r[2, 0])
+        z = math.copysign(z, r[1, 0] - r[0, 1])
+        return cls(translation=tuple(t), rotation=(x, y, z, w))
+
+    @classmethod
+    def from_xy_yaw(cls, x: float, y: float, yaw: float, z: float = 0.0) -> Transform:
+        return cls(
+            translation=(x, y, z), rotation=(0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
+        )
+
+    @property
+    def yaw(self) -> float:
+        x, y, z, w = self.rotation
+        return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
