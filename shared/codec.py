@@ -61,7 +61,11 @@ def _default(obj: Any) -> Any:
         arr = np.ascontiguousarray(obj)
         if arr.dtype.str not in ALLOWED_DTYPES:
             raise TypeError(f"dtype {arr.dtype} cannot be sent")
-        return {"__nd__": arr.dtype.str, "shape": list(arr.shape), "data": memoryview(arr).cast("B")}
+        return {
+            "__nd__": arr.dtype.str,
+            "shape": list(arr.shape),
+            "data": memoryview(arr).cast("B"),
+        }
     raise TypeError(f"cannot encode {type(obj).__name__}")
 
 

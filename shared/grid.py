@@ -68,8 +68,8 @@ class GridSpec:
     def lattice_offset(self) -> tuple[int, int]:
         """Lattice cell (i, j) of this grid's cell (col 0, row 0), rounded to the nearest cell."""
         return (
-            int(round(self.origin_x_m / self.resolution_m)),
-            int(round(self.origin_y_m / self.resolution_m)),
+            round(self.origin_x_m / self.resolution_m),
+            round(self.origin_y_m / self.resolution_m),
         )
 
     def world_to_cell(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -132,7 +132,7 @@ class Region:
     def from_mask(
         cls, mask: np.ndarray, i0: int, j0: int, resolution_m: float, frame_id: str = "map"
     ) -> Region:
-        """Region from a boolean raster whose element [row, col] is lattice cell (i0+col, j0+row)."""
+        """Region from a boolean raster; element [row, col] is lattice cell (i0 + col, j0 + row)."""
         rows, cols = np.nonzero(np.asarray(mask, dtype=bool))
         cells = np.stack([cols.astype(np.int64) + i0, rows.astype(np.int64) + j0], axis=1)
         return cls.from_cells(cells, resolution_m, frame_id)

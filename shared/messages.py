@@ -211,7 +211,9 @@ class RegionMsg(Model):
 
     def to_region(self) -> Region:
         idx = self.indices.astype(np.int64)
-        cells = np.stack([idx % max(self.width, 1) + self.i0, idx // max(self.width, 1) + self.j0], 1)
+        cells = np.stack(
+            [idx % max(self.width, 1) + self.i0, idx // max(self.width, 1) + self.j0], 1
+        )
         return Region.from_cells(cells, self.resolution_m, self.frame_id)
 
 
@@ -292,6 +294,9 @@ class PatchSet(Message):
     SCHEMA = "navpatch.patch_set"
     seq: int = Field(ge=0)
     strategy: str
+    image_seq: int = Field(
+        -1, ge=-1, description="frame whose observations gave this set; -1: clock"
+    )
     patches: list[Patch]
 
 
@@ -310,7 +315,9 @@ class Costmap(Message):
     @model_validator(mode="after")
     def _shape(self):
         if self.data.shape != self.grid.shape:
-            raise ValueError(f"costmap data {self.data.shape} does not match grid {self.grid.shape}")
+            raise ValueError(
+                f"costmap data {self.data.shape} does not match grid {self.grid.shape}"
+            )
         return self
 
 

@@ -9,7 +9,7 @@ works on the decoded message directly without a second set of types.
 from __future__ import annotations
 
 import math
-from enum import Enum
+from enum import StrEnum
 from typing import Annotated, Any, ClassVar
 
 import numpy as np
@@ -20,7 +20,7 @@ SCHEMA_VERSION = 1
 """Version of every schema in this module; a decoder refuses any other."""
 
 
-class Action(str, Enum):
+class Action(StrEnum):
     """The map action a VLM proposal asks for (SPEC: ADD, REMOVE, EXTEND)."""
 
     ADD = "ADD"
@@ -28,7 +28,7 @@ class Action(str, Enum):
     EXTEND = "EXTEND"
 
 
-class ExtendMode(str, Enum):
+class ExtendMode(StrEnum):
     """Shape of an EXTEND keep-out region (SPEC: AROUND, ACROSS, BEHIND)."""
 
     AROUND = "AROUND"
@@ -36,7 +36,7 @@ class ExtendMode(str, Enum):
     BEHIND = "BEHIND"
 
 
-class ExtentLevel(str, Enum):
+class ExtentLevel(StrEnum):
     """Predefined EXTEND extent levels; their metres live in the geometry config."""
 
     SMALL = "small"
@@ -44,14 +44,14 @@ class ExtentLevel(str, Enum):
     LARGE = "large"
 
 
-class Modality(str, Enum):
+class Modality(StrEnum):
     """The two 3D-support modalities of SPEC's quality filter."""
 
     LIDAR = "lidar"
     DEPTH = "depth"
 
 
-class PatchEventKind(str, Enum):
+class PatchEventKind(StrEnum):
     COMMIT = "COMMIT"
     REPLACE = "REPLACE"
     REVOKE = "REVOKE"
@@ -63,7 +63,7 @@ ALLOWED_DTYPES = frozenset(
 
 
 def ndarray(dtype: str, ndim: int | None = None, last: int | None = None, finite: bool = False):
-    """Annotated numpy field: coerces to ``dtype`` and checks ``ndim``, the last axis, finiteness."""
+    """Annotated numpy field: coerce to ``dtype``; check ``ndim``, the last axis, finiteness."""
     want = np.dtype(dtype)
 
     def check(value: Any) -> np.ndarray:
@@ -172,9 +172,7 @@ class Transform(Model):
 
     @classmethod
     def from_xy_yaw(cls, x: float, y: float, yaw: float, z: float = 0.0) -> Transform:
-        return cls(
-            translation=(x, y, z), rotation=(0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
-        )
+        return cls(translation=(x, y, z), rotation=(0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))
 
     @property
     def yaw(self) -> float:

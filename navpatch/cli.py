@@ -1,0 +1,139 @@
+"""The ``navpatch`` command line: run a service, bring the graph up, replay, benchmark."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from navpatch.nodes import SERVICES
+
+app = typer.Typer(no_args_is_help=True, add_completion=False, help=__doc__)
+bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks that write JSON results.")
+app.add_typer(bench_app, name="bench")
+console = Console(stderr=True)
+
+ConfigOpt = Annotated[
+    Path | None, typer.Option("--config", "-c", help="YAML configuration file", exists=True)
+]
+
+
+def run_service_from_argv(name: str, argv: list[str] | None = None) -> None:
+    """Entry of ``python -m navpatch.services.<name>``."""
+    from navpatch.runtime import main
+
+    parser = argparse.ArgumentParser(prog=f"python -m navpatch.services.{name}")
+    parser.add_argument("--config", "-c", default=None, help="YAML configuration file")
+    parser.add_argument("--worker", default="0", help="worker id (several workers of a service)")
+    args = parser.parse_args(argv)
+    main(name, args.config, args.worker)
+
+
+@app.command()
+def run(
+    service: Annotated[str, typer.Argument(help=f"one of: {', '.join(SERVICES)}")],
+    config: ConfigOpt = None,
+    worker: Annotated[str, typer.Option(help="worker id")] = "0",
+) -> None:
+    """Run one service in this process (connects to Zenoh as configured)."""
+    if service not in SERVICES:
+        raise typer.BadParameter(f"unknown service {service!r}; known: {', '.join(SERVICES)}")
+    from navpatch.runtime import main
+
+    main(service, str(config) if config else None, worker)
+
+
+@app.command()
+def up(
+    config: ConfigOpt = None,
+    port: Annotated[int, typer.Option(help="router port on 127.0.0.1 (0: a free one)")] = 7447,
+    services: Annotated[str, typer.Option(help="comma-separated services")] = ",".join(SERVICES),
+    log_dir: Annotated[Path | None, typer.Option(help="write each service's log here")] = None,
+) -> None:
+    """Start a loopback router and every service as its own process; Ctrl-C stops them all."""
+    from navpatch.launcher import Launcher
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
+    names = [s.strip() for s in services.split(",") if s.strip()]
+    stop = False
+
+    def on_signal(*_):
+        nonlocal stop
+        stop = True
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    launcher = Launcher(config_path=str(config) if config else None, services=names, port=port,
+                        log_dir=log_dir)  # fmt: skip
+    launcher.start()
+    try:
+        launcher.wait_ready(60)
+        console.print(f"[green]up[/]: {', '.join(names)} on {launcher.endpoint}; Ctrl-C stops")
+        while not stop:
+            for name in launcher.check():
+                console.print(f"[red]service {name} died[/] (see its log)")
+            time.sleep(0.2)
+    finally:
+        codes = launcher.stop()
+        console.print(f"stopped: {codes}")
+
+
+@app.command()
+def replay(
+    out: Annotated[Path, typer.Option("--out", help="output folder")],
+    synthetic: Annotated[bool, typer.Option("--synthetic", help="the synthetic scenario")] = False,
+    transport: Annotated[str, typer.Option(help="zenoh (processes) or inproc")] = "zenoh",
+    strategy: Annotated[str, typer.Option(help="patch-update strategy")] = "navpatch",
+    seed: int = 0,
+) -> None:
+    """Replay a scenario through the pipeline; writes costmap.png and events.json."""
+    if not synthetic:
+        raise typer.BadParameter("only --synthetic is available for now")
+    from navpatch.replay import replay_synthetic
+
+    logging.basicConfig(level=logging.WARNING)
+    t0 = time.perf_counter()
+    summary, _ = replay_synthetic(
+        out, transport=transport, seed=seed, overrides={"patches": {"strategy": strategy}}
+    )
+    table = Table(title=f"replay ({transport}, {time.perf_counter() - t0:.1f} s)")
+    table.add_column("event")
+    table.add_column("count", justify="right")
+    for key, n in summary["events_by_action"].items():
+        table.add_row(key, str(n))
+    console.print(table)
+    console.print(f"wrote {out / 'costmap.png'} and {out / 'events.json'}")
+
+
+@app.command("config")
+def show_config(config: ConfigOpt = None) -> None:
+    """Print the effective configuration (defaults, file, environment)."""
+    from navpatch.settings import effective_config, load_settings
+
+    sys.stdout.write(effective_config(load_settings(config)) + "\n")
+
+
+@bench_app.command("latency")
+def bench_latency(
+    out: Annotated[Path, typer.Option("--out", help="output folder")],
+    trials: Annotated[int, typer.Option(help="commits measured per transport")] = 200,
+) -> None:
+    """Detection-to-commit latency (Zenoh and in-process), stage compute, fusion time."""
+    from navpatch.bench import run_latency_bench
+
+    logging.basicConfig(level=logging.WARNING)
+    result = run_latency_bench(out, trials=trials)
+    console.print_json(json.dumps(result))
+
+
+if __name__ == "__main__":
+    app()

@@ -1,0 +1,69 @@
+"""Which node class and backend each service name runs, built from the settings.
+
+Imports are lazy so that starting one service loads only that service's code (grounding's real
+backend pulls in torch; nobody else should pay for it).
+"""
+
+from __future__ import annotations
+
+from navpatch.settings import NavPatchSettings
+from navpatch.shared.bus import Bus
+from navpatch.shared.keys import Keys
+from navpatch.shared.service import Service
+
+SERVICES = ("vlm", "grounding", "geometry", "patches", "fusion", "bridge")
+
+
+def build_vlm_backend(settings: NavPatchSettings):
+    from navpatch.services.vlm import scripted  # noqa: F401 - registers the scripted backend
+    from navpatch.services.vlm.backend import VLM_BACKENDS
+
+    cfg = settings.vlm
+    if cfg.backend not in VLM_BACKENDS:
+        raise ValueError(f"unknown VLM backend {cfg.backend!r}; known: {sorted(VLM_BACKENDS)}")
+    return VLM_BACKENDS[cfg.backend](**cfg.backend_options)
+
+
+def build_grounding_backend(settings: NavPatchSettings):
+    from navpatch.services.grounding import scripted  # noqa: F401 - registers it
+    from navpatch.services.grounding.backend import GROUNDING_BACKENDS
+
+    cfg = settings.grounding
+    if cfg.backend not in GROUNDING_BACKENDS:
+        raise ValueError(
+            f"unknown grounding backend {cfg.backend!r}; known: {sorted(GROUNDING_BACKENDS)}"
+        )
+    factory = GROUNDING_BACKENDS[cfg.backend]
+    make = getattr(factory, "from_options", factory)
+    return make(**cfg.backend_options)
+
+
+def build_node(name: str, bus: Bus, settings: NavPatchSettings, worker: str = "0") -> Service:
+    """The node of service ``name`` on ``bus``."""
+    keys = Keys(settings.robot_id)
+    kw = {"worker": worker, "heartbeat_period_s": settings.service.heartbeat_period_s}
+    if name == "vlm":
+        from navpatch.services.vlm.node import VlmNode
+
+        return VlmNode(bus, keys, settings.vlm, build_vlm_backend(settings), **kw)
+    if name == "grounding":
+        from navpatch.services.grounding.node import GroundingNode
+
+        return GroundingNode(bus, keys, settings.grounding, build_grounding_backend(settings), **kw)
+    if name == "geometry":
+        from navpatch.services.geometry.node import GeometryNode
+
+        return GeometryNode(bus, keys, settings.geometry, **kw)
+    if name == "patches":
+        from navpatch.services.patches.node import PatchNode
+
+        return PatchNode(bus, keys, settings.patches, **kw)
+    if name == "fusion":
+        from navpatch.services.fusion.node import FusionNode
+
+        return FusionNode(bus, keys, settings.fusion, **kw)
+    if name == "bridge":
+        from navpatch.services.bridge.node import BridgeNode
+
+        return BridgeNode(bus, keys, settings.bridge, **kw)
+    raise ValueError(f"unknown service {name!r}; known: {', '.join(SERVICES)}")

@@ -1,0 +1,92 @@
+"""The settings root: one section per service, from defaults, a YAML file and the environment.
+
+Precedence, highest first: environment variables (``NAVPATCH_<SECTION>__<FIELD>``, e.g.
+``NAVPATCH_PATCHES__STRATEGY=frame-wise``), then the YAML file (``--config`` or
+``NAVPATCH_CONFIG``), then the defaults, which are SPEC.md's numbers. Every section forbids unknown
+fields, so a typo in a file is an error at start, not a silently ignored setting.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from pathlib import Path
+from typing import Any, ClassVar
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field
+from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
+
+from navpatch.services.bridge.config import BridgeConfig
+from navpatch.services.fusion.config import FusionConfig
+from navpatch.services.geometry.config import GeometryConfig
+from navpatch.services.grounding.config import GroundingConfig
+from navpatch.services.patches.config import PatchConfig
+from navpatch.services.vlm.config import VlmConfig
+from navpatch.shared.zenoh_bus import ZenohSettings
+
+log = logging.getLogger(__name__)
+
+
+class ServiceSettings(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    heartbeat_period_s: float = Field(1.0, gt=0, description="wall-clock heartbeat period")
+    log_level: str = "INFO"
+
+
+class _YamlSource(PydanticBaseSettingsSource):
+    def __init__(self, settings_cls: type[BaseSettings], data: dict[str, Any]):
+        super().__init__(settings_cls)
+        self.data = data
+
+    def get_field_value(self, field, field_name):  # unused: __call__ returns the whole map
+        return self.data.get(field_name), field_name, False
+
+    def __call__(self) -> dict[str, Any]:
+        return self.data
+
+
+class NavPatchSettings(BaseSettings):
+    model_config = SettingsConfigDict(
+        env_prefix="NAVPATCH_", env_nested_delimiter="__", extra="forbid"
+    )
+    _yaml_data: ClassVar[dict[str, Any]] = {}
+
+    robot_id: str = "robot0"
+    zenoh: ZenohSettings = Field(default_factory=ZenohSettings)
+    service: ServiceSettings = Field(default_factory=ServiceSettings)
+    vlm: VlmConfig = Field(default_factory=VlmConfig)
+    grounding: GroundingConfig = Field(default_factory=GroundingConfig)
+    geometry: GeometryConfig = Field(default_factory=GeometryConfig)
+    patches: PatchConfig = Field(default_factory=PatchConfig)
+    fusion: FusionConfig = Field(default_factory=FusionConfig)
+    bridge: BridgeConfig = Field(default_factory=BridgeConfig)
+
+    @classmethod
+    def settings_customise_sources(
+        cls, settings_cls, init_settings, env_settings, dotenv_settings, file_secret_settings
+    ):
+        return (init_settings, env_settings, _YamlSource(settings_cls, cls._yaml_data))
+
+
+def load_settings(path: str | Path | None = None, **overrides: Any) -> NavPatchSettings:
+    """Settings from ``path`` (or ``$NAVPATCH_CONFIG``), the environment and ``overrides``."""
+    path = path or os.environ.get("NAVPATCH_CONFIG")
+    data: dict[str, Any] = {}
+    if path:
+        text = Path(path).read_text()
+        data = yaml.safe_load(text) or {}
+        if not isinstance(data, dict):
+            raise ValueError(f"{path}: a configuration file must hold a mapping")
+    NavPatchSettings._yaml_data = data
+    try:
+        return NavPatchSettings(**overrides)
+    finally:
+        NavPatchSettings._yaml_data = {}
+
+
+def effective_config(settings: NavPatchSettings) -> str:
+    """The whole effective configuration as JSON (logged at start, written beside results)."""
+    return json.dumps(settings.model_dump(mode="json"), indent=2, sort_keys=True)

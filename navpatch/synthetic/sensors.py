@@ -1,0 +1,182 @@
+"""Synthetic sensors: a D435-like RGB-D camera and a MID-360-like LiDAR, both ray casters.
+
+The camera casts one ray per pixel through the pinhole model of SPEC's conventions (optical frame
+z forward, x right, y down; ``u = fx x / z + cx``) and returns aligned z-depth (float32 metres, 0
+where invalid), the instance id image and a shaded RGB image. The LiDAR casts a fixed number of
+rays in a band from 7 degrees below to 52 degrees above horizontal, all around; its lowest beam is
+what makes a 2 cm floor cable invisible to it at any useful range, the physics NavPatch relies on.
+The pattern is a golden-angle spiral, uniform over the band's solid angle, turned by an irrational
+angle every scan so that consecutive scans cover different directions, as a non-repetitive
+scanner does. Both sensors take the robot's base pose in the map as a 4x4 matrix.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from navpatch.shared.schemas import Intrinsics, Transform
+
+from .world import FLOOR, ROOM, Snapshot
+
+GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
+"""Azimuth step of the spiral pattern (radians); successive rays never line up."""
+
+OPTICAL_IN_BASE = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+"""Rotation of a level, forward-looking optical frame (z fwd, x right, y down) into base_link."""
+
+FLOOR_RGB = (128, 126, 120)
+WALL_RGB = (196, 188, 170)
+MISS_RGB = (228, 228, 232)
+
+
+@dataclass(frozen=True)
+class CameraView:
+    """One camera frame: aligned depth, instance ids and colour, all (H, W)."""
+
+    depth_m: np.ndarray
+    instances: np.ndarray
+    rgb: np.ndarray
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A level RGB-D camera at the robot front (D435-like field of view, 424 x 240)."""
+
+    width: int = 424
+    height: int = 240
+    hfov_deg: float = 87.0
+    vfov_deg: float = 58.0
+    mount_xyz: tuple[float, float, float] = (0.35, 0.0, 0.45)
+    max_depth_m: float = 6.0
+    frame_id: str = "camera_color_optical_frame"
+
+    @cached_property
+    def intrinsics(self) -> Intrinsics:
+        """Pixel centres at integer coordinates, the optical axis through the image centre."""
+        return Intrinsics(
+            fx=(self.width / 2) / math.tan(math.radians(self.hfov_deg) / 2),
+            fy=(self.height / 2) / math.tan(math.radians(self.vfov_deg) / 2),
+            cx=(self.width - 1) / 2,
+            cy=(self.height - 1) / 2,
+            width=self.width,
+            height=self.height,
+        )
+
+    @cached_property
+    def extrinsic(self) -> Transform:
+        """Optical frame pose in base_link."""
+        m = np.eye(4)
+        m[:3, :3] = OPTICAL_IN_BASE
+        m[:3, 3] = self.mount_xyz
+        return Transform.from_matrix(m)
+
+    @cached_property
+    def _rays(self) -> np.ndarray:
+        """(H*W, 3) float32 optical-frame rays (x/z, y/z, 1): their ray parameter is z-depth."""
+        k = self.intrinsics
+        v, u = np.mgrid[0 : self.height, 0 : self.width].astype(np.float64)
+        x = (u - k.cx) / k.fx
+        y = (v - k.cy) / k.fy
+        return np.stack([x, y, np.ones_like(x)], axis=-1).reshape(-1, 3).astype(np.float32)
+
+    def pose_in_map(self, base_in_map: np.ndarray) -> np.ndarray:
+        return base_in_map @ self.extrinsic.matrix()
+
+    def render(self, snapshot: Snapshot, base_in_map: np.ndarray, colors: dict[int, tuple]):
+        """Depth, instances and RGB seen from the robot pose ``base_in_map`` (4x4).
+
+        ``colors`` maps instance id -> RGB of each object; floor and walls are plain.
+        """
+        cam = self.pose_in_map(base_in_map)
+        origin = cam[:3, 3].astype(np.float32)
+        dirs = self._rays @ cam[:3, :3].T.astype(np.float32)
+        hits = snapshot.cast(origin, dirs)
+        depth = np.where(hits.hit & (hits.t <= self.max_depth_m), hits.t, 0.0)
+        rgb = self._shade(snapshot, origin, dirs, hits, colors)
+        shape = (self.height, self.width)
+        return CameraView(
+            depth_m=depth.astype(np.float32).reshape(shape),
+            instances=hits.instance.reshape(shape),
+            rgb=rgb.reshape(*shape, 3),
+        )
+
+    @staticmethod
+    def _shade(snapshot, origin, dirs, hits, colors) -> np.ndarray:
+        """Flat colours, Lambert-like shading by the normal and a gentle darkening with range."""
+        palette = [FLOOR_RGB, WALL_RGB] + [colors.get(int(i), (200, 0, 200)) for i in snapshot.ids[2:]]
+        palette = np.asarray(palette + [MISS_RGB], dtype=np.float32)
+        prim = np.where(hits.hit, hits.prim, len(palette) - 1)
+        base = palette[prim]
+        norm = np.sqrt(np.einsum("ij,ij->i", dirs, dirs))
+        cos_in = np.ones(len(dirs), dtype=np.float32)
+        cos_in[prim == FLOOR] = np.abs(dirs[prim == FLOOR, 2]) / norm[prim == FLOOR]
+        rest = hits.hit & (prim != FLOOR)
+        if rest.any():
+            points = origin + hits.t[rest, None] * dirs[rest]
+            normals = snapshot.normals(points, hits.prim[rest]).astype(np.float32)
+            cos_in[rest] = np.abs(np.einsum("ij,ij->i", normals, dirs[rest])) / norm[rest]
+        cos_in[prim == ROOM] = 0.6 + 0.4 * cos_in[prim == ROOM]
+        rng = np.where(hits.hit, hits.t * norm, 0.0)
+        light = (0.45 + 0.55 * cos_in) / (1.0 + 0.04 * rng)
+        light[~hits.hit] = 1.0
+        return np.clip(base * light[:, None], 0, 255).astype(np.uint8)
+
+
+@dataclass(frozen=True)
+class LidarReturns:
+    """Points of one scan in the LiDAR frame and the instance id each one hit."""
+
+    points: np.ndarray
+    instances: np.ndarray
+
+
+@dataclass(frozen=True)
+class Lidar:
+    """A 360 x 59 degree LiDAR mounted level on top of the robot (MID-360-like)."""
+
+    n_rays: int = 4000
+    fov_down_deg: float = -7.0
+    fov_up_deg: float = 52.0
+    max_range_m: float = 20.0
+    min_range_m: float = 0.1
+    noise_sigma_m: float = 0.01
+    mount_xyz: tuple[float, float, float] = (0.2, 0.0, 0.6)
+    rotate_pattern: bool = True
+    frame_id: str = "lidar"
+
+    @cached_property
+    def extrinsic(self) -> Transform:
+        """LiDAR frame pose in base_link (axes parallel to base_link)."""
+        return Transform(translation=self.mount_xyz)
+
+    def directions(self, scan_index: int = 0) -> np.ndarray:
+        """(N, 3) unit ray directions in the LiDAR frame for scan ``scan_index``."""
+        i = np.arange(self.n_rays, dtype=np.float64)
+        lo, hi = math.sin(math.radians(self.fov_down_deg)), math.sin(math.radians(self.fov_up_deg))
+        sin_el = lo + (i + 0.5) / self.n_rays * (hi - lo)
+        turn = scan_index * GOLDEN_ANGLE * 0.5 if self.rotate_pattern else 0.0
+        az = i * GOLDEN_ANGLE + turn
+        cos_el = np.sqrt(1.0 - sin_el**2)
+        return np.stack([cos_el * np.cos(az), cos_el * np.sin(az), sin_el], axis=1)
+
+    def scan(
+        self,
+        snapshot: Snapshot,
+        base_in_map: np.ndarray,
+        scan_index: int = 0,
+        rng: np.random.Generator | None = None,
+    ) -> LidarReturns:
+        """Cast the scan's rays; keep returns within range, with Gaussian range noise."""
+        pose = base_in_map @ self.extrinsic.matrix()
+        local = self.directions(scan_index)
+        hits = snapshot.cast(pose[:3, 3], local @ pose[:3, :3].T)
+        rng_m = hits.t
+        if rng is not None and self.noise_sigma_m > 0:
+            rng_m = rng_m + rng.normal(0.0, self.noise_sigma_m, size=rng_m.shape)
+        keep = hits.hit & (hits.t >= self.min_range_m) & (hits.t <= self.max_range_m)
+        points = local[keep] * rng_m[keep, None]
+        return LidarReturns(points=points.astype(np.float32), instances=hits.instance[keep])

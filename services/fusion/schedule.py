@@ -1,0 +1,144 @@
+"""When the corrected costmap is published, and from which inputs: fusion's sensor-time clock.
+
+The costmap is published at ``publish_rate_hz`` ticks of sensor time (SPEC: 5 Hz). A tick ``T``
+is composed once every input up to ``T`` is known, so that the same inputs give the same maps
+whatever order the network delivered them in:
+
+* the patch clock (stamp of the newest ``PatchSet``) decides: the patch service publishes one set
+  per processed frame, after the frame's sensors, so a set stamped ``t`` means everything up to
+  ``t`` is in. Tick ``T`` uses the newest set stamped ``<= T`` and the scans stamped ``<= T``.
+* fail-safe (ours, the paper leaves it open): when the sensor clock runs more than
+  ``patch_silence_s`` ahead of the patch clock, the patch stream is taken as silent; ticks follow
+  the sensor clock, REMOVE patches are dropped at once (never clear an obstacle on stale
+  information) and ADD/EXTEND patches are kept until their own ``expires_at``.
+
+Scans are held until their tick so that a scan newer than ``T`` never leaks into tick ``T``.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from navpatch.shared.messages import Costmap, LidarScan, PatchSet
+from navpatch.shared.schemas import Action
+
+from .core import FusionCore
+
+PoseLookup = Callable[[float], np.ndarray | None]
+"""Sensor time -> 4x4 map_from_base, or None when no pose is known close enough."""
+
+MAX_TICKS_PER_ADVANCE = 50
+"""A clock jump longer than this many ticks publishes only the newest ones (no burst)."""
+
+
+@dataclass
+class _Scan:
+    stamp: float
+    points: np.ndarray  # lidar frame
+    base_from_lidar: np.ndarray
+
+
+class FusionSchedule:
+    """Pure tick logic around a ``FusionCore``; the node feeds it and publishes what it returns."""
+
+    def __init__(self, core: FusionCore, pose_at: PoseLookup, patch_silence_s: float = 2.0):
+        self.core = core
+        self.pose_at = pose_at
+        self.rate_hz = core.config.publish_rate_hz
+        self.patch_silence_s = patch_silence_s
+        self.next_tick: int | None = None
+        self.seq = 0
+        self.patch_clock = -math.inf
+        self.sensor_clock = -math.inf
+        self._sets: list[PatchSet] = []
+        self._scans: list[_Scan] = []
+        self._applied: PatchSet | None = None
+        self._applied_failsafe = False
+        self.counters: Counter[str] = Counter()
+
+    # inputs --------------------------------------------------------------------------------
+
+    def add_scan(self, scan: LidarScan) -> list[Costmap]:
+        stamps = [s.stamp for s in self._scans]
+        i = bisect.bisect_right(stamps, scan.stamp)
+        self._scans.insert(i, _Scan(scan.stamp, scan.points, scan.extrinsic.matrix()))
+        return self.add_sensor_time(scan.stamp)
+
+    def add_patch_set(self, ps: PatchSet) -> list[Costmap]:
+        stamps = [s.stamp for s in self._sets]
+        self._sets.insert(bisect.bisect_right(stamps, ps.stamp), ps)
+        self.patch_clock = max(self.patch_clock, ps.stamp)
+        return self._advance()
+
+    def add_sensor_time(self, stamp: float) -> list[Costmap]:
+        self.sensor_clock = max(self.sensor_clock, stamp)
+        return self._advance()
+
+    # ticking -------------------------------------------------------------------------------
+
+    @property
+    def patches_silent(self) -> bool:
+        return self.sensor_clock - self.patch_clock > self.patch_silence_s
+
+    def _advance(self) -> list[Costmap]:
+        silent = self.patches_silent
+        clock = self.sensor_clock if silent else self.patch_clock
+        if not math.isfinite(clock):
+            return []
+        last = math.floor(clock * self.rate_hz + 1e-9)
+        if self.next_tick is None:
+            self.next_tick = last
+        if last < self.next_tick:
+            return []
+        first = max(self.next_tick, last - MAX_TICKS_PER_ADVANCE + 1)
+        self.counters["ticks_skipped"] += first - self.next_tick
+        out = [self._compose(k / self.rate_hz, silent) for k in range(first, last + 1)]
+        self.next_tick = last + 1
+        return out
+
+    def _compose(self, tick: float, failsafe: bool) -> Costmap:
+        self._integrate_scans(tick)
+        self._apply_patches(tick, failsafe)
+        costs = self.core.compose(tick)
+        msg = Costmap(
+            stamp=tick,
+            frame_id=self.core.grid.frame_id,
+            seq=self.seq,
+            grid=self.core.grid,
+            data=costs,
+            n_patches=self.core.n_patches,
+        )
+        self.seq += 1
+        return msg
+
+    def _integrate_scans(self, tick: float) -> None:
+        n = bisect.bisect_right([s.stamp for s in self._scans], tick + 1e-9)
+        ready, self._scans = self._scans[:n], self._scans[n:]
+        for scan in ready:
+            map_from_base = self.pose_at(scan.stamp)
+            if map_from_base is None:
+                self.counters["scan_without_pose"] += 1
+                continue
+            t = map_from_base @ scan.base_from_lidar
+            pts = scan.points.astype(np.float64) @ t[:3, :3].T + t[:3, 3]
+            self.core.update_lidar(pts, t[:2, 3], scan.stamp)
+            self.counters["scans_integrated"] += 1
+
+    def _apply_patches(self, tick: float, failsafe: bool) -> None:
+        i = bisect.bisect_right([s.stamp for s in self._sets], tick + 1e-9) - 1
+        current = self._sets[i] if i >= 0 else None
+        if i > 0:
+            del self._sets[:i]  # older sets can never be the newest <= a later tick
+        if current is self._applied and failsafe == self._applied_failsafe and not failsafe:
+            return
+        patches = [] if current is None else current.patches
+        if failsafe:
+            patches = [p for p in patches if p.action is not Action.REMOVE and p.expires_at > tick]
+        self.core.set_patches([(p.action, p.region.to_region()) for p in patches])
+        self._applied, self._applied_failsafe = current, failsafe

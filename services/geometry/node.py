@@ -1,0 +1,42 @@
+"""Geometry service: synchronises sensors to each detection frame and emits its observations.
+
+LiDAR, depth and pose are buffered by the core; a detection frame is processed as soon as its
+sensors are known (or its wait has timed out in sensor time). One ``ObservationSet`` goes out per
+``Detections`` message, in the order the frames complete.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from navpatch.shared.bus import Bus
+from navpatch.shared.keys import Keys
+from navpatch.shared.messages import DepthImage, Detections, LidarScan, ObservationSet, Pose
+from navpatch.shared.service import Service
+
+from .config import GeometryConfig
+from .core import GeometryCore
+
+
+class GeometryNode(Service):
+    name = "geometry"
+
+    def __init__(self, bus: Bus, keys: Keys, config: GeometryConfig, **kw):
+        super().__init__(bus, keys, **kw)
+        self.core = GeometryCore(config)
+        self.out = self.output(keys.observations, reliable=True)
+        self.on(keys.lidar, LidarScan, self._feed(self.core.push_lidar), capacity=8)
+        self.on(keys.depth, DepthImage, self._feed(self.core.push_depth), capacity=8)
+        self.on(keys.pose, Pose, self._feed(self.core.push_pose), capacity=256)
+        self.on(keys.detections, Detections, self._feed(self.core.push_detections), capacity=32)
+
+    def _feed(self, push: Callable[..., list[ObservationSet]]):
+        def handler(msg) -> None:
+            for obs in push(msg):
+                self.last_stamp = obs.stamp
+                self.out.put(obs)
+
+        return handler
+
+    def extra_counters(self) -> dict[str, int]:
+        return {f"core.{k}": v for k, v in self.core.rejected.items()}

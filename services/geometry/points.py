@@ -1,0 +1,108 @@
+"""3D support of an instance: the LiDAR and depth points that fall inside its mask (SPEC: points).
+
+Both functions return candidate points in the camera optical frame (z forward, x right, y down),
+where clustering measures distances to the camera. Pixel convention: a point projects to
+``u = fx*x/z + cx``, ``v = fy*y/z + cy`` and lands in column ``floor(u)``, row ``floor(v)``; a
+depth pixel is back-projected through its centre ``(col + 0.5, row + 0.5)``, so projection and
+back-projection are inverse to each other. Everything is vectorised numpy; decoded message arrays
+are read-only and are never written to.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from navpatch.shared.schemas import Intrinsics
+
+
+def transform_points(points: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """Apply a 4x4 homogeneous transform to (N, 3) points (float64 result)."""
+    m = np.asarray(matrix, dtype=np.float64)
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    return p @ m[:3, :3].T + m[:3, 3]
+
+
+@dataclass(frozen=True)
+class ProjectedPoints:
+    """Camera-frame points in front of the camera whose projection lies inside the image."""
+
+    points_cam: np.ndarray  # (N, 3) float64
+    rows: np.ndarray  # (N,) int64 pixel row of each point
+    cols: np.ndarray  # (N,) int64 pixel column of each point
+
+    def in_mask(self, mask: np.ndarray) -> np.ndarray:
+        """(M, 3) the points whose pixel is True in a (H, W) boolean mask."""
+        return self.points_cam[np.asarray(mask, dtype=bool)[self.rows, self.cols]]
+
+
+def project_points(
+    points_cam: np.ndarray, intrinsics: Intrinsics, min_z_m: float = 0.01
+) -> ProjectedPoints:
+    """Project camera-frame points; keep those with ``z > min_z_m`` that land inside the image."""
+    p = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
+    p = p[p[:, 2] > min_z_m]
+    k = intrinsics
+    u = k.fx * p[:, 0] / p[:, 2] + k.cx
+    v = k.fy * p[:, 1] / p[:, 2] + k.cy
+    inside = (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
+    return ProjectedPoints(
+        points_cam=p[inside],
+        rows=np.floor(v[inside]).astype(np.int64),
+        cols=np.floor(u[inside]).astype(np.int64),
+    )
+
+
+def lidar_candidates(
+    points_lidar: np.ndarray,
+    T_cam_from_lidar: np.ndarray,
+    intrinsics: Intrinsics,
+    mask: np.ndarray,
+    min_z_m: float = 0.01,
+) -> np.ndarray:
+    """(M, 3) camera-frame LiDAR points that project into True pixels of ``mask``.
+
+    A frame with several masks should call ``project_points`` once and ``in_mask`` per mask;
+    this function is that recipe for a single mask.
+    """
+    cam = transform_points(points_lidar, T_cam_from_lidar)
+    return project_points(cam, intrinsics, min_z_m).in_mask(mask)
+
+
+def regular_stride(n: int, max_points: int) -> np.ndarray:
+    """Indices of every k-th of ``n`` items, ``k = ceil(n / max_points)``: at most ``max_points``.
+
+    Deterministic and spatially regular on a row-major pixel list, so a capped mask is thinned
+    evenly instead of being cut off at some row.
+    """
+    if n <= max_points:
+        return np.arange(n)
+    k = -(-n // max_points)
+    return np.arange(0, n, k)
+
+
+def depth_candidates(
+    depth: np.ndarray,
+    intrinsics: Intrinsics,
+    mask: np.ndarray,
+    min_m: float,
+    max_m: float,
+    max_points: int,
+) -> np.ndarray:
+    """(M, 3) camera-frame points back-projected from the valid depth pixels inside ``mask``.
+
+    Valid: finite, positive and within ``[min_m, max_m]`` (0, NaN and inf mark invalid pixels).
+    More than ``max_points`` valid pixels are thinned by ``regular_stride`` in row-major order.
+    """
+    rows, cols = np.nonzero(np.asarray(mask, dtype=bool))
+    z = np.asarray(depth)[rows, cols].astype(np.float64)
+    with np.errstate(invalid="ignore"):
+        valid = np.isfinite(z) & (z > 0) & (z >= min_m) & (z <= max_m)
+    rows, cols, z = rows[valid], cols[valid], z[valid]
+    keep = regular_stride(z.size, max_points)
+    rows, cols, z = rows[keep], cols[keep], z[keep]
+    k = intrinsics
+    x = (cols + 0.5 - k.cx) * z / k.fx
+    y = (rows + 0.5 - k.cy) * z / k.fy
+    return np.stack([x, y, z], axis=1)

@@ -1,0 +1,20 @@
+"""Configuration of the grounding stage."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class GroundingConfig(BaseModel):
+    """Open-vocabulary localisation of the active proposals (SPEC row "grounding")."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    backend: str = Field("scripted", description="registered backend name")
+    backend_options: dict[str, Any] = Field(default_factory=dict)
+    proposal_max_age_s: float = Field(
+        30.0, gt=0, description="ours: ignore a proposal set older than this (sensor time)"
+    )
+    max_detections: int = Field(64, ge=1, description="ours: cap on detections per frame")

@@ -1,0 +1,68 @@
+"""Pure core of the grounding stage: which proposals apply to a frame, and the output message.
+
+Each RGB frame is matched with the newest proposal set whose ``valid_from`` is not after the
+frame's stamp (SPEC: a proposal is active until the next VLM answer); every detection the backend
+returns becomes its own instance and inherits its proposal's action. Detections whose mask does
+not match the image are dropped and counted rather than passed downstream.
+"""
+
+from __future__ import annotations
+
+import bisect
+from collections import Counter
+
+from navpatch.shared.messages import Detection, Detections, ProposalSet, RgbImage
+from navpatch.shared.service import Rejected
+
+from .config import GroundingConfig
+
+
+class GroundingCore:
+    def __init__(self, config: GroundingConfig):
+        self.config = config
+        self._sets: list[ProposalSet] = []  # sorted by valid_from
+        self.dropped: Counter[str] = Counter()
+
+    def add_proposals(self, ps: ProposalSet) -> None:
+        if any(s.seq == ps.seq and s.source == ps.source for s in self._sets):
+            raise Rejected("duplicate_proposal_set", f"seq {ps.seq}")
+        keys = [s.valid_from for s in self._sets]
+        self._sets.insert(bisect.bisect_right(keys, ps.valid_from), ps)
+        if len(self._sets) > 8:  # older sets can no longer be the newest active one
+            del self._sets[0]
+
+    def active(self, stamp: float) -> ProposalSet | None:
+        """The proposal set in force at ``stamp`` (None when none is, or it aged out)."""
+        keys = [s.valid_from for s in self._sets]
+        i = bisect.bisect_right(keys, stamp + 1e-9) - 1
+        if i < 0:
+            return None
+        ps = self._sets[i]
+        if stamp - ps.valid_from > self.config.proposal_max_age_s:
+            return None
+        return ps
+
+    def build(
+        self, image: RgbImage, proposals: ProposalSet | None, found: list[Detection]
+    ) -> Detections:
+        h, w = image.image.shape[:2]
+        kept = []
+        for d in found:
+            if (d.mask.width, d.mask.height) != (w, h):
+                self.dropped["mask_size_mismatch"] += 1
+                continue
+            kept.append(d)
+        if len(kept) > self.config.max_detections:
+            self.dropped["over_cap"] += len(kept) - self.config.max_detections
+            kept = sorted(kept, key=lambda d: -d.score)[: self.config.max_detections]
+        return Detections(
+            stamp=image.stamp,
+            frame_id=image.frame_id,
+            image_seq=image.seq,
+            image_width=w,
+            image_height=h,
+            intrinsics=image.intrinsics,
+            camera_extrinsic=image.extrinsic,
+            proposal_seq=proposals.seq if proposals is not None else -1,
+            detections=kept,
+        )

@@ -1,0 +1,287 @@
+"""The patch stage's pure core: observation sets in, patch events and the active patch set out.
+
+One ``update`` per ``ObservationSet`` reads like the paper's cross frame patch maintenance:
+
+1. expire: REVOKE every patch whose lifetime ran out by the set's stamp, and forget uncommitted
+   candidate instances idle for ``instance_timeout_s`` (ours);
+2. intake: the strategy says what each observation contributes (accepted, quality-rejected,
+   ignored when it has no region);
+3. associate: one to one with the existing instances of the same category;
+4. update: an accepted observation is a valid update of its instance (a new instance when it
+   matched none): it refreshes the lifetime, and the strategy decides COMMIT or REPLACE. A
+   quality-rejected observation that associates is counted and changes nothing.
+
+A patch's stamps: ``committed_at`` is its COMMIT (kept across REPLACE, like the instance id),
+``updated_at`` its last valid update, ``expires_at = updated_at + lifetime_s``, ``revision`` the
+number of REPLACEs. A revoked instance is dropped; a later observation starts a new instance.
+
+Time is the sensor stamp of the messages. ``tick`` expires on time alone (the node calls it on
+pose messages, so patches are revoked when no observation arrives); ticks have their own
+order check, because the pose stream runs ahead of observation sets by the detection latency.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping
+from dataclasses import asdict, dataclass
+from typing import Any
+
+from navpatch.shared.messages import (
+    InstanceObservation,
+    ObservationSet,
+    Patch,
+    PatchEvent,
+    PatchSet,
+    RegionMsg,
+)
+from navpatch.shared.schemas import PatchEventKind
+
+from .association import Query, Reference, associate
+from .config import TOLERANCE, PatchConfig
+from .evidence import Sample
+from .strategies import Intake, IntakeKind, PatchState, Track, make_strategy
+
+MAP_FRAME = "map"
+SNAPSHOT_VERSION = 1
+
+
+class PatchError(ValueError):
+    """An input the core refuses; ``reason`` is a short tag the node counts."""
+
+    def __init__(self, reason: str, detail: str = ""):
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+        self.reason = reason
+        self.detail = detail
+
+
+class StampOutOfOrder(PatchError):
+    """A stamp older than the newest one already processed on the same input."""
+
+    def __init__(self, detail: str = ""):
+        super().__init__("stamp_out_of_order", detail)
+
+
+@dataclass
+class PatchCounters(Mapping[str, int]):
+    """What the node publishes; PUR = observations_changed / observations_routed (SPEC).
+
+    A read-only mapping of counter name to count, so ``dict(counters)`` is the published form.
+    """
+
+    observations_routed: int = 0  # accepted observations assigned to an instance (new or not)
+    observations_changed: int = 0  # routed observations that produced a COMMIT or REPLACE
+    quality_rejected_associated: int = 0
+    quality_rejected_unmatched: int = 0
+    observations_ignored: int = 0  # no usable region at all
+    instances_created: int = 0
+    candidates_forgotten: int = 0
+    commits: int = 0
+    replaces: int = 0
+    revokes: int = 0
+
+    @property
+    def pur(self) -> float:
+        """Patch update rate over the observations routed so far (0 before any)."""
+        routed = self.observations_routed
+        return self.observations_changed / routed if routed else 0.0
+
+    def as_dict(self) -> dict[str, int]:
+        return asdict(self)
+
+    def __getitem__(self, name: str) -> int:
+        if name not in self.__dataclass_fields__:
+            raise KeyError(name)
+        return getattr(self, name)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.__dataclass_fields__)
+
+    def __len__(self) -> int:
+        return len(self.__dataclass_fields__)
+
+
+class PatchCore:
+    """Instances, their evidence and patches, updated by observation sets in stamp order."""
+
+    def __init__(self, config: PatchConfig | None = None):
+        self.config = config or PatchConfig()
+        self.strategy = make_strategy(self.config.strategy, self.config)
+        self.tracks: dict[int, Track] = {}
+        self.counters = PatchCounters()
+        self._next_id = 1
+        self._seq = 0
+        self._newest_update: float | None = None
+        self._newest_tick: float | None = None
+
+    # inputs ----------------------------------------------------------------------------------
+
+    def update(self, obs_set: ObservationSet) -> tuple[list[PatchEvent], PatchSet]:
+        """Process one observation set; its events (REVOKEs first) and the active patch set."""
+        stamp = float(obs_set.stamp)
+        _check_order(stamp, self._newest_update, "observation set")
+        self._newest_update = stamp
+        events = self._expire(stamp)
+
+        intakes = [self.strategy.intake(obs) for obs in obs_set.observations]
+        queries = [
+            Query(obs.category, intake.region, intake.kind is IntakeKind.ACCEPTED)
+            for obs, intake in zip(obs_set.observations, intakes, strict=True)
+            if intake.kind is not IntakeKind.IGNORED
+        ]
+        indices = [i for i, it in enumerate(intakes) if it.kind is not IntakeKind.IGNORED]
+        references = [
+            Reference(t.instance_id, t.category, t.reference_region) for t in self.tracks.values()
+        ]
+        matches = associate(queries, references, self.config)
+
+        matched: dict[int, int] = {indices[q]: m.instance_id for q, m in matches.items()}
+        for i, (obs, intake) in enumerate(zip(obs_set.observations, intakes, strict=True)):
+            if intake.kind is IntakeKind.IGNORED:
+                self.counters.observations_ignored += 1
+            elif intake.kind is IntakeKind.QUALITY_REJECTED:
+                if i in matched:
+                    self.counters.quality_rejected_associated += 1
+                else:
+                    self.counters.quality_rejected_unmatched += 1
+            else:
+                if i in matched:
+                    track = self.tracks[matched[i]]
+                else:
+                    track = self._new_track(obs, intake, stamp)
+                event = self._valid_update(track, obs, intake, stamp)
+                if event is not None:
+                    events.append(event)
+        return events, self.patch_set(stamp)
+
+    def tick(self, stamp: float) -> list[PatchEvent]:
+        """Expire on time alone: REVOKE every patch whose lifetime ran out by ``stamp``."""
+        stamp = float(stamp)
+        _check_order(stamp, self._newest_tick, "tick")
+        self._newest_tick = stamp
+        return self._expire(stamp)
+
+    # outputs ---------------------------------------------------------------------------------
+
+    def active_patches(self) -> list[Patch]:
+        """The committed patches, by instance id."""
+        return [_patch_msg(t) for _, t in sorted(self.tracks.items()) if t.patch is not None]
+
+    def patch_set(self, stamp: float) -> PatchSet:
+        """The active patch set at ``stamp``; each call takes the next sequence number."""
+        msg = PatchSet(
+            stamp=stamp,
+            frame_id=MAP_FRAME,
+            seq=self._seq,
+            strategy=self.strategy.name,
+            patches=self.active_patches(),
+        )
+        self._seq += 1
+        return msg
+
+    # steps -----------------------------------------------------------------------------------
+
+    def _expire(self, stamp: float) -> list[PatchEvent]:
+        events = []
+        for iid in sorted(self.tracks):
+            track = self.tracks[iid]
+            if track.patch is not None:
+                if stamp >= track.patch.expires_at - TOLERANCE:
+                    events.append(_event(stamp, PatchEventKind.REVOKE, track, "lifetime_expired"))
+                    self.counters.revokes += 1
+                    del self.tracks[iid]
+            elif stamp - track.last_accepted_at >= self.config.instance_timeout_s - TOLERANCE:
+                self.counters.candidates_forgotten += 1
+                del self.tracks[iid]
+        return events
+
+    def _new_track(self, obs: InstanceObservation, intake: Intake, stamp: float) -> Track:
+        track = Track(
+            self._next_id, obs.category, obs.action, obs.mode, obs.extent, intake.region, stamp
+        )
+        self.tracks[track.instance_id] = track
+        self._next_id += 1
+        self.counters.instances_created += 1
+        return track
+
+    def _valid_update(
+        self, track: Track, obs: InstanceObservation, intake: Intake, stamp: float
+    ) -> PatchEvent | None:
+        """Route an accepted observation: refresh the instance, then COMMIT or REPLACE if due."""
+        self.counters.observations_routed += 1
+        track.action, track.mode, track.extent = obs.action, obs.mode, obs.extent
+        track.last_region, track.last_accepted_at = intake.region, stamp
+        anchor = None if obs.anchor_xy is None else tuple(map(float, obs.anchor_xy))
+        change = self.strategy.advance(track, Sample(stamp, intake.region, intake.weight, anchor))
+
+        expires_at = stamp + self.config.lifetime_s
+        if track.patch is not None:  # every valid update refreshes the lifetime
+            track.patch.updated_at, track.patch.expires_at = stamp, expires_at
+        if change is None:
+            return None
+        if change.kind is PatchEventKind.COMMIT:
+            track.patch = PatchState(
+                change.region, change.anchor_xy, obs.action, obs.mode, obs.extent,
+                committed_at=stamp, updated_at=stamp, expires_at=expires_at,
+            )  # fmt: skip
+            self.counters.commits += 1
+        else:
+            patch = track.patch
+            patch.region, patch.anchor_xy = change.region, change.anchor_xy
+            patch.action, patch.mode, patch.extent = obs.action, obs.mode, obs.extent
+            patch.revision += 1
+            self.counters.replaces += 1
+        self.counters.observations_changed += 1
+        return _event(stamp, change.kind, track, change.reason)
+
+    # persistence -----------------------------------------------------------------------------
+
+    def snapshot(self) -> dict[str, Any]:
+        """The whole state as plain data (JSON-compatible), for ``restore``."""
+        return {
+            "version": SNAPSHOT_VERSION,
+            "config": self.config.model_dump(),
+            "next_id": self._next_id,
+            "seq": self._seq,
+            "newest_update": self._newest_update,
+            "newest_tick": self._newest_tick,
+            "counters": self.counters.as_dict(),
+            "tracks": [t.to_data() for _, t in sorted(self.tracks.items())],
+        }
+
+    @classmethod
+    def restore(cls, data: dict[str, Any]) -> PatchCore:
+        """A core in the state a ``snapshot`` recorded."""
+        if data.get("version") != SNAPSHOT_VERSION:
+            raise PatchError("snapshot_version", f"expected {SNAPSHOT_VERSION}")
+        core = cls(PatchConfig(**data["config"]))
+        core._next_id, core._seq = int(data["next_id"]), int(data["seq"])
+        core._newest_update, core._newest_tick = data["newest_update"], data["newest_tick"]
+        core.counters = PatchCounters(**data["counters"])
+        for t in data["tracks"]:
+            track = Track.from_data(t)
+            core.tracks[track.instance_id] = track
+        return core
+
+
+# helpers ------------------------------------------------------------------------------------
+
+
+def _check_order(stamp: float, newest: float | None, what: str) -> None:
+    if newest is not None and stamp < newest:
+        raise StampOutOfOrder(f"{what} stamp {stamp} < newest {newest}")
+
+
+def _patch_msg(track: Track) -> Patch:
+    p = track.patch
+    return Patch(
+        instance_id=track.instance_id, category=track.category, action=p.action,
+        mode=p.mode, extent=p.extent, region=RegionMsg.from_region(p.region),
+        anchor_xy=p.anchor_xy, committed_at=p.committed_at, updated_at=p.updated_at,
+        expires_at=p.expires_at, revision=p.revision,
+    )  # fmt: skip
+
+
+def _event(stamp: float, kind: PatchEventKind, track: Track, reason: str) -> PatchEvent:
+    return PatchEvent(
+        stamp=stamp, frame_id=MAP_FRAME, kind=kind, patch=_patch_msg(track), reason=reason
+    )

@@ -1,0 +1,317 @@
+"""The four patch-update strategies of the paper's ablation, behind one small interface.
+
+A strategy answers two questions, and nothing else:
+
+* ``intake``: what an observation contributes. With the quality filter (quality-only, navpatch)
+  only admitted observations are accepted, with their admitted region; a non-admitted one is
+  quality-rejected and may only associate, through its candidate region. Without it
+  (frame-wise, temporal-only) every observation with a region is accepted with its candidate
+  region (all modalities). navpatch weights a sample by the observation's q; the others by 1.0.
+* ``advance``: given an accepted sample routed to an instance, whether its patch is committed
+  or replaced now. Frame-wise maintenance writes every changed region at once; temporal
+  maintenance accumulates evidence, holds the patch against small changes and replaces it only
+  when a substantially different region is confirmed by its own evidence window.
+
+Association, lifetime and events are the shared back end (``core``), as in the paper: "all four
+configurations share the same visual semantic front end ... and navigation back end".
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any, ClassVar
+
+from navpatch.shared.grid import Region
+from navpatch.shared.messages import InstanceObservation, RegionMsg
+from navpatch.shared.schemas import Action, ExtendMode, ExtentLevel, PatchEventKind
+
+from .config import TOLERANCE, PatchConfig
+from .evidence import (
+    EvidenceWindow,
+    Sample,
+    offer,
+    region_from_data,
+    region_to_data,
+    supported_region,
+    weighted_anchor,
+    window_from_data,
+    window_to_data,
+)
+
+
+class IntakeKind(Enum):
+    """How an observation counts for the strategy."""
+
+    ACCEPTED = "accepted"
+    QUALITY_REJECTED = "quality_rejected"
+    IGNORED = "ignored"
+
+
+@dataclass(frozen=True)
+class Intake:
+    """What one observation contributes: its kind, region (for association) and weight."""
+
+    kind: IntakeKind
+    region: Region | None = None
+    weight: float = 0.0
+
+
+IGNORED = Intake(IntakeKind.IGNORED)
+
+
+@dataclass
+class PatchState:
+    """The committed patch of an instance (see ``core`` for the meaning of the stamps)."""
+
+    region: Region
+    anchor_xy: tuple[float, float]
+    action: Action
+    mode: ExtendMode | None
+    extent: ExtentLevel | None
+    committed_at: float
+    updated_at: float
+    expires_at: float
+    revision: int = 0
+
+
+@dataclass
+class Track:
+    """A persistent object instance: its latest accepted region, evidence and patch."""
+
+    instance_id: int
+    category: str
+    action: Action
+    mode: ExtendMode | None
+    extent: ExtentLevel | None
+    last_region: Region
+    last_accepted_at: float
+    window: EvidenceWindow = field(default_factory=EvidenceWindow)
+    replacement: EvidenceWindow = field(default_factory=EvidenceWindow)
+    patch: PatchState | None = None
+
+    @property
+    def reference_region(self) -> Region:
+        """The region association compares with: the patch if committed, else the latest one."""
+        return self.patch.region if self.patch is not None else self.last_region
+
+    def to_data(self) -> dict[str, Any]:
+        """The track as plain data (JSON-compatible), for snapshots."""
+        patch = None
+        if self.patch is not None:
+            p = self.patch
+            patch = {
+                "region": region_to_data(p.region), "anchor_xy": list(p.anchor_xy),
+                **_labels_to_data(p), "committed_at": p.committed_at,
+                "updated_at": p.updated_at, "expires_at": p.expires_at, "revision": p.revision,
+            }  # fmt: skip
+        return {
+            "instance_id": self.instance_id, "category": self.category, **_labels_to_data(self),
+            "last_region": region_to_data(self.last_region),
+            "last_accepted_at": self.last_accepted_at,
+            "window": window_to_data(self.window), "replacement": window_to_data(self.replacement),
+            "patch": patch,
+        }  # fmt: skip
+
+    @classmethod
+    def from_data(cls, d: dict[str, Any]) -> Track:
+        """Inverse of ``to_data``."""
+        patch = None
+        if d["patch"] is not None:
+            p = d["patch"]
+            patch = PatchState(
+                region_from_data(p["region"]), tuple(p["anchor_xy"]), *_labels_from_data(p),
+                committed_at=p["committed_at"], updated_at=p["updated_at"],
+                expires_at=p["expires_at"], revision=p["revision"],
+            )  # fmt: skip
+        return cls(
+            d["instance_id"], d["category"], *_labels_from_data(d),
+            region_from_data(d["last_region"]), d["last_accepted_at"],
+            window_from_data(d["window"]), window_from_data(d["replacement"]), patch,
+        )  # fmt: skip
+
+
+def _labels_to_data(x: Track | PatchState) -> dict[str, str | None]:
+    """Action, mode and extent as their string values."""
+    return {
+        "action": x.action.value,
+        "mode": None if x.mode is None else x.mode.value,
+        "extent": None if x.extent is None else x.extent.value,
+    }
+
+
+def _labels_from_data(d: dict[str, Any]) -> tuple[Action, ExtendMode | None, ExtentLevel | None]:
+    mode = None if d["mode"] is None else ExtendMode(d["mode"])
+    extent = None if d["extent"] is None else ExtentLevel(d["extent"])
+    return Action(d["action"]), mode, extent
+
+
+@dataclass(frozen=True)
+class Change:
+    """A decision to write the instance's patch: COMMIT or REPLACE with this region and anchor."""
+
+    kind: PatchEventKind
+    region: Region
+    anchor_xy: tuple[float, float]
+    reason: str
+
+
+def usable_region(msg: RegionMsg | None) -> Region | None:
+    """The region of a message, or None when there is none or it has no cells."""
+    if msg is None:
+        return None
+    region = msg.to_region()
+    return None if region.is_empty else region
+
+
+def substantially_different(region: Region, patch: Region, config: PatchConfig) -> bool:
+    """Paper: centroid moves >= 0.20 m, or relative area change >= 50 %, or IoU < 0.35."""
+    if patch.is_empty:
+        return True
+    moved = region.centroid_distance_m(patch) >= config.replace_centroid_m - TOLERANCE
+    area_change = abs(len(region) - len(patch)) / len(patch)
+    resized = area_change >= config.replace_area_ratio - TOLERANCE
+    return moved or resized or region.iou(patch) < config.replace_iou - TOLERANCE
+
+
+class UpdateStrategy(ABC):
+    """A patch-update strategy: observation intake plus patch maintenance."""
+
+    name: ClassVar[str]
+
+    def __init__(self, config: PatchConfig):
+        self.config = config
+
+    @abstractmethod
+    def intake(self, obs: InstanceObservation) -> Intake:
+        """Classify an observation and give its region and evidence weight."""
+
+    @abstractmethod
+    def advance(self, track: Track, sample: Sample) -> Change | None:
+        """Update the track's evidence with an accepted sample; a Change when the patch is written.
+
+        The track's windows may be replaced; its patch, lifetime and identity belong to the
+        caller, which applies the returned Change.
+        """
+
+
+class _Unfiltered(UpdateStrategy, ABC):
+    """No quality filter: every observation with a region counts, with weight 1.0."""
+
+    def intake(self, obs: InstanceObservation) -> Intake:
+        region = usable_region(obs.candidate_region) or usable_region(obs.region)
+        if region is None:
+            return IGNORED
+        return Intake(IntakeKind.ACCEPTED, region, 1.0)
+
+
+class _QualityFiltered(UpdateStrategy, ABC):
+    """The quality filter: only admitted observations count; rejected ones may only associate."""
+
+    weighted: ClassVar[bool]
+
+    def intake(self, obs: InstanceObservation) -> Intake:
+        if obs.admitted:
+            region = usable_region(obs.region)
+            if region is None:
+                return IGNORED
+            return Intake(IntakeKind.ACCEPTED, region, float(obs.weight) if self.weighted else 1.0)
+        candidate = usable_region(obs.candidate_region)
+        if candidate is None:
+            return IGNORED
+        return Intake(IntakeKind.QUALITY_REJECTED, candidate, 0.0)
+
+
+class _FrameWiseMaintenance(UpdateStrategy, ABC):
+    """Each observation's region directly becomes (or replaces) the patch; no evidence, no hold."""
+
+    def advance(self, track: Track, sample: Sample) -> Change | None:
+        anchor = weighted_anchor([sample], sample.region)
+        if track.patch is None:
+            return Change(PatchEventKind.COMMIT, sample.region, anchor, "first_observation")
+        if sample.region.same_cells(track.patch.region):
+            return None
+        return Change(PatchEventKind.REPLACE, sample.region, anchor, "region_changed")
+
+
+class _TemporalMaintenance(UpdateStrategy, ABC):
+    """Evidence accumulation, hold and replace (paper: cross frame patch maintenance)."""
+
+    def _confirm(
+        self, window: EvidenceWindow, sample: Sample
+    ) -> tuple[EvidenceWindow, Region | None]:
+        """Offer the sample; also the confirmed region once the window's E reaches E_min.
+
+        A confirmed region needs at least one cell with support >= ratio * E; regions that
+        disagree too much (for instance three disjoint ones) confirm nothing yet.
+        """
+        cfg = self.config
+        window, taken = offer(window, sample, cfg.evidence_window_s, cfg.evidence_spacing_s)
+        if not taken or window.evidence < cfg.commit_evidence - TOLERANCE:
+            return window, None
+        region = supported_region(window, cfg.cell_support_ratio)
+        return window, (None if region.is_empty else region)
+
+    def advance(self, track: Track, sample: Sample) -> Change | None:
+        if track.patch is None:
+            track.window, region = self._confirm(track.window, sample)
+            if region is None:
+                return None
+            anchor = weighted_anchor(track.window.samples, region)
+            track.window = EvidenceWindow()
+            return Change(PatchEventKind.COMMIT, region, anchor, "evidence_confirmed")
+        if not substantially_different(sample.region, track.patch.region, self.config):
+            return None  # hold: the patch is kept, the caller refreshes its lifetime
+        track.replacement, region = self._confirm(track.replacement, sample)
+        if region is None:
+            return None
+        anchor = weighted_anchor(track.replacement.samples, region)
+        track.replacement = EvidenceWindow()
+        return Change(PatchEventKind.REPLACE, region, anchor, "replacement_confirmed")
+
+
+class FrameWise(_Unfiltered, _FrameWiseMaintenance):
+    """Paper's frame-wise: the current observation's region updates the patch directly."""
+
+    name = "frame-wise"
+
+
+class QualityOnly(_QualityFiltered, _FrameWiseMaintenance):
+    """Paper's quality-only: frame-wise updates of quality-admitted observations only."""
+
+    name = "quality-only"
+    weighted = False
+
+
+class TemporalOnly(_Unfiltered, _TemporalMaintenance):
+    """Paper's temporal-only: cross-frame maintenance with every observation weighted 1.0.
+
+    A consequence of SPEC's numbers: with weight 1.0 and E_min = 1.0 one sample confirms a region,
+    so this strategy commits on an instance's first observation and replaces on the first
+    substantially different one; what sets it apart from frame-wise is the hold.
+    """
+
+    name = "temporal-only"
+
+
+class NavPatch(_QualityFiltered, _TemporalMaintenance):
+    """Paper's NavPatch: quality filter plus quality-weighted cross-frame maintenance."""
+
+    name = "navpatch"
+    weighted = True
+
+
+STRATEGIES: dict[str, type[UpdateStrategy]] = {
+    cls.name: cls for cls in (FrameWise, QualityOnly, TemporalOnly, NavPatch)
+}
+
+
+def make_strategy(name: str, config: PatchConfig) -> UpdateStrategy:
+    """The registered strategy called ``name``, built with ``config``."""
+    try:
+        cls = STRATEGIES[name]
+    except KeyError:
+        valid = ", ".join(STRATEGIES)
+        raise ValueError(f"unknown strategy {name!r}; valid strategies: {valid}") from None
+    return cls(config)

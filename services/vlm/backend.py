@@ -1,0 +1,58 @@
+"""The VLM backend interface and its registry.
+
+A backend answers one question: given the full RGB scene, which object categories need a map
+correction, and how. It returns raw ``Proposal`` objects; the threshold, one-per-category rule and
+safety policy are applied by ``VlmCore`` so every backend is held to the same rules. Backends are
+registered by name and picked in configuration (``VlmConfig.backend``).
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from navpatch.shared.messages import Proposal, RgbImage
+
+
+@dataclass(frozen=True)
+class VlmAnswer:
+    """One backend answer: proposals and the answer's latency in sensor-time seconds."""
+
+    proposals: list[Proposal]
+    latency_s: float
+
+
+class VlmBackend(ABC):
+    """Turns a full RGB frame into category-level correction proposals."""
+
+    name: str = "abstract"
+
+    @abstractmethod
+    def propose(self, image: RgbImage) -> VlmAnswer:
+        """Answer for ``image``; raise ``VlmBackendError`` for an answer that must be dropped."""
+
+    def close(self) -> None:  # noqa: B027 - optional hook, most backends hold nothing
+        """Release what the backend holds (connections, files)."""
+
+
+class VlmBackendError(RuntimeError):
+    """A failed or invalid answer; ``reason`` is the counter tag."""
+
+    def __init__(self, reason: str, detail: str = ""):
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+        self.reason = reason
+
+
+VLM_BACKENDS: dict[str, Callable[..., VlmBackend]] = {}
+
+
+def register_vlm_backend(name: str):
+    """Class decorator: make a backend constructible by name from configuration."""
+
+    def deco(cls):
+        VLM_BACKENDS[name] = cls
+        cls.name = name
+        return cls
+
+    return deco

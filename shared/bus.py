@@ -1,0 +1,202 @@
+"""The asyncio message bus every service runs on, and its in-process implementation.
+
+A service sees three things: ``publisher(key, reliable=...)`` to put payloads, ``subscribe(key,
+handler, capacity=..., latest_only=...)`` to receive them, and ``declare_token(key)`` to say it
+is alive. Each subscription owns an ``Inbox``: a bounded drop-oldest buffer that counts what it
+drops, drained by one task that awaits the handler item by item. An expensive consumer asks for
+``latest_only`` (capacity 1) so that a slow frame never builds a queue.
+
+``InprocBus`` delivers within one event loop, with exactly the same semantics, so the whole
+pipeline runs in one process for tests and benchmarks on the same stage code; ``ZenohBus`` (in
+``zenoh_bus``) carries the payloads over Zenoh.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from abc import ABC, abstractmethod
+from collections import deque
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass, field
+
+log = logging.getLogger(__name__)
+
+Handler = Callable[[str, bytes], Awaitable[None] | None]
+
+
+class Inbox:
+    """Bounded FIFO that drops its oldest item when full and counts the drops."""
+
+    def __init__(self, capacity: int):
+        if capacity < 1:
+            raise ValueError("inbox capacity must be >= 1")
+        self.capacity = capacity
+        self.dropped = 0
+        self.received = 0
+        self._items: deque = deque()
+        self._ready = asyncio.Event()
+
+    def push(self, item) -> None:
+        """Add an item; must run in the loop thread (Zenoh callbacks hand over thread-safely)."""
+        self.received += 1
+        if len(self._items) >= self.capacity:
+            self._items.popleft()
+            self.dropped += 1
+        self._items.append(item)
+        self._ready.set()
+
+    async def get(self):
+        while not self._items:
+            self._ready.clear()
+            await self._ready.wait()
+        return self._items.popleft()
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+
+@dataclass
+class Subscription:
+    """A key's inbox and the task that feeds its handler."""
+
+    key: str
+    inbox: Inbox
+    handler: Handler
+    busy: bool = False
+    task: asyncio.Task | None = field(default=None, repr=False)
+
+    async def pump(self) -> None:
+        while True:
+            key, payload = await self.inbox.get()
+            self.busy = True
+            try:
+                result = self.handler(key, payload)
+                if asyncio.iscoroutine(result):
+                    await result
+            except asyncio.CancelledError:
+                raise
+            except Exception:  # a handler bug must not kill the subscription
+                log.exception("handler for %s failed", self.key)
+            finally:
+                self.busy = False
+
+    @property
+    def idle(self) -> bool:
+        return not self.busy and len(self.inbox) == 0
+
+
+class Publisher(ABC):
+    key: str
+
+    @abstractmethod
+    def put(self, payload: bytes) -> None: ...
+
+
+class Bus(ABC):
+    """Publish/subscribe transport used by every service node."""
+
+    def __init__(self) -> None:
+        self.subscriptions: list[Subscription] = []
+
+    @abstractmethod
+    def publisher(self, key: str, *, reliable: bool = False) -> Publisher:
+        """A publisher; ``reliable`` asks for BLOCK congestion control (maps, patch events)."""
+
+    def subscribe(
+        self, key: str, handler: Handler, *, capacity: int = 64, latest_only: bool = False
+    ) -> Subscription:
+        """Deliver payloads on ``key`` (a key expression) to ``handler`` in arrival order."""
+        sub = Subscription(key, Inbox(1 if latest_only else capacity), handler)
+        sub.task = asyncio.get_running_loop().create_task(sub.pump(), name=f"sub:{key}")
+        self.subscriptions.append(sub)
+        self._attach(sub)
+        return sub
+
+    @abstractmethod
+    def _attach(self, sub: Subscription) -> None: ...
+
+    @abstractmethod
+    def declare_token(self, key: str) -> object:
+        """Declare a liveliness token; it lives until the bus closes."""
+
+    async def close(self) -> None:
+        for sub in self.subscriptions:
+            if sub.task is not None:
+                sub.task.cancel()
+        for sub in self.subscriptions:
+            if sub.task is not None:
+                with contextlib.suppress(asyncio.CancelledError):
+                    await sub.task
+        self.subscriptions.clear()
+
+    @property
+    def dropped(self) -> int:
+        return sum(s.inbox.dropped for s in self.subscriptions)
+
+
+def key_matches(pattern: str, key: str) -> bool:
+    """Zenoh key-expression match for ``*`` (one chunk) and ``**`` (any chunks)."""
+    p, k = pattern.split("/"), key.split("/")
+
+    def rec(i: int, j: int) -> bool:
+        if i == len(p):
+            return j == len(k)
+        if p[i] == "**":
+            return any(rec(i + 1, jj) for jj in range(j, len(k) + 1))
+        if j == len(k):
+            return False
+        return (p[i] == "*" or p[i] == k[j]) and rec(i + 1, j + 1)
+
+    return rec(0, 0)
+
+
+class _InprocPublisher(Publisher):
+    def __init__(self, bus: InprocBus, key: str):
+        self.bus = bus
+        self.key = key
+
+    def put(self, payload: bytes) -> None:
+        self.bus.deliver(self.key, bytes(payload))
+
+
+class InprocBus(Bus):
+    """All services in one event loop; payloads still go through the codec."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.tokens: set[str] = set()
+        self.published = 0
+
+    def publisher(self, key: str, *, reliable: bool = False) -> Publisher:
+        return _InprocPublisher(self, key)
+
+    def _attach(self, sub: Subscription) -> None:
+        pass
+
+    def deliver(self, key: str, payload: bytes) -> None:
+        self.published += 1
+        for sub in self.subscriptions:
+            if key_matches(sub.key, key):
+                sub.inbox.push((key, payload))
+
+    def declare_token(self, key: str) -> object:
+        self.tokens.add(key)
+        return key
+
+    async def drain(self, timeout_s: float = 30.0) -> None:
+        """Wait until every inbox is empty and no handler runs (lockstep replay, tests)."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
+        rounds = 0
+        while loop.time() < deadline:
+            # yield first; back off to short sleeps while a handler awaits an executor
+            await asyncio.sleep(0 if rounds < 200 else 0.0005)
+            rounds += 1
+            if all(s.idle for s in self.subscriptions):
+                # one more turn: a handler that just finished may have published
+                await asyncio.sleep(0)
+                if all(s.idle for s in self.subscriptions):
+                    return
+        raise TimeoutError("in-process bus did not drain")

@@ -1,0 +1,181 @@
+"""The thin shell every stage node is built on: validated input, counters, heartbeat, liveness.
+
+A node subclasses ``Service``, declares its inputs with ``self.on(key, Schema, handler)`` and its
+outputs with ``self.output(key, reliable=...)``. Every payload is decoded and validated here; a
+payload that fails, or that the stage core refuses with a ``Rejected`` error, is logged with its
+reason, counted under ``rejected`` and ``rejected.<reason>``, and the service keeps running. A
+handler bug is logged with its traceback and counted under ``errors``. Heartbeats publish the
+counters (received, rejected, dropped, processed, published, errors) and processing times.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import time
+from collections import Counter, deque
+from collections.abc import Awaitable, Callable
+from typing import TypeVar
+
+import numpy as np
+
+from .bus import Bus, Publisher
+from .codec import MessageError, decode, encode
+from .keys import Keys
+from .messages import Heartbeat
+from .schemas import Message
+
+M = TypeVar("M", bound=Message)
+log = logging.getLogger(__name__)
+
+
+class Rejected(ValueError):
+    """A well-formed message the stage refuses (stamp out of order, mask size mismatch...)."""
+
+    def __init__(self, reason: str, detail: str = ""):
+        super().__init__(f"{reason}: {detail}" if detail else reason)
+        self.reason = reason
+
+
+class Output:
+    """A typed publisher that encodes messages and counts them."""
+
+    def __init__(self, service: Service, publisher: Publisher):
+        self._service = service
+        self._pub = publisher
+        self.key = publisher.key
+
+    def put(self, msg: Message) -> None:
+        self._pub.put(encode(msg))
+        self._service.counters["published"] += 1
+
+
+class Service:
+    """Base of every stage node (I/O only: the stage logic lives in its pure core)."""
+
+    name = "service"
+
+    def __init__(
+        self, bus: Bus, keys: Keys, *, worker: str = "0", heartbeat_period_s: float = 1.0
+    ) -> None:
+        self.bus = bus
+        self.keys = keys
+        self.worker = worker
+        self.heartbeat_period_s = heartbeat_period_s
+        self.counters: Counter[str] = Counter()
+        self.timings_ms: deque[float] = deque(maxlen=512)
+        self.last_stamp: float | None = None
+        self._inputs: list[tuple[str, type[Message], Callable, int, bool]] = []
+        self._started = time.monotonic()
+        self._stopping = asyncio.Event()
+        self._heartbeat: Publisher | None = None
+        self._log_budget: dict[str, int] = {}
+
+    # declaration ---------------------------------------------------------------------------
+
+    def on(
+        self,
+        key: str,
+        schema: type[M],
+        handler: Callable[[M], Awaitable[None] | None],
+        *,
+        capacity: int = 64,
+        latest_only: bool = False,
+    ) -> None:
+        """Receive ``schema`` messages on ``key``; declared before ``start``."""
+        self._inputs.append((key, schema, handler, capacity, latest_only))
+
+    def output(self, key: str, *, reliable: bool = False) -> Output:
+        return Output(self, self.bus.publisher(key, reliable=reliable))
+
+    # lifecycle -----------------------------------------------------------------------------
+
+    async def start(self) -> None:
+        """Subscribe every input, declare the liveliness token, start the heartbeat."""
+        for key, schema, handler, capacity, latest_only in self._inputs:
+            self.bus.subscribe(
+                key, self._wrap(schema, handler), capacity=capacity, latest_only=latest_only
+            )
+        self.bus.declare_token(self.keys.liveliness(self.name, self.worker))
+        self._heartbeat = self.bus.publisher(self.keys.heartbeat(self.name, self.worker))
+        await self.on_start()
+
+    async def on_start(self) -> None:
+        """Hook for nodes that start timers or backends."""
+
+    async def run(self) -> None:
+        """Start, beat until ``stop()``, then close the node's own resources."""
+        await self.start()
+        try:
+            while not self._stopping.is_set():
+                self.publish_heartbeat()
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(self._stopping.wait(), self.heartbeat_period_s)
+        finally:
+            await self.on_stop()
+
+    async def on_stop(self) -> None:
+        """Hook to release backends."""
+
+    def stop(self) -> None:
+        self._stopping.set()
+
+    # internals -----------------------------------------------------------------------------
+
+    def _wrap(self, schema: type[M], handler: Callable[[M], Awaitable[None] | None]):
+        async def handle(key: str, payload: bytes) -> None:
+            self.counters["received"] += 1
+            t0 = time.perf_counter()
+            try:
+                msg = decode(payload, schema)
+                result = handler(msg)
+                if asyncio.iscoroutine(result):
+                    await result
+            except (MessageError, Rejected) as exc:
+                self.reject(exc.reason, f"{key}: {exc}")
+                return
+            except Exception:
+                self.counters["errors"] += 1
+                log.exception("%s: handler failed on %s", self.name, key)
+                return
+            self.counters["processed"] += 1
+            self.timings_ms.append((time.perf_counter() - t0) * 1e3)
+
+        return handle
+
+    def reject(self, reason: str, detail: str) -> None:
+        """Count and log a rejected message; the log is rate-limited per reason."""
+        self.counters["rejected"] += 1
+        self.counters[f"rejected.{reason}"] += 1
+        seen = self._log_budget.get(reason, 0)
+        self._log_budget[reason] = seen + 1
+        if seen < 20 or seen % 1000 == 0:
+            log.warning("%s rejected a message (%s): %s", self.name, reason, detail)
+
+    def extra_counters(self) -> dict[str, int]:
+        """Stage-specific counters (the core's own drops and rejections) for the heartbeat."""
+        return {}
+
+    def publish_heartbeat(self) -> None:
+        if self._heartbeat is None:
+            return
+        counters = dict(self.counters)
+        counters["dropped"] = self.bus.dropped
+        counters.update(self.extra_counters())
+        times = np.fromiter(self.timings_ms, float) if self.timings_ms else np.zeros(1)
+        self._heartbeat.put(
+            encode(
+                Heartbeat(
+                    stamp=time.time(),
+                    frame_id="wall",
+                    service=self.name,
+                    worker=self.worker,
+                    uptime_s=time.monotonic() - self._started,
+                    counters=counters,
+                    processing_ms_median=float(np.median(times)),
+                    processing_ms_p99=float(np.percentile(times, 99)),
+                    last_stamp=self.last_stamp,
+                )
+            )
+        )

@@ -1,0 +1,113 @@
+"""The bus over Eclipse Zenoh (zenoh-python has no asyncio API; this module is the adapter).
+
+* Subscriber callbacks run on Zenoh's threads; each hands its payload into the event loop with
+  ``loop.call_soon_threadsafe`` and the subscription's drop-oldest ``Inbox`` takes it there.
+* Publishers use BLOCK congestion control when ``reliable`` (maps, patch events: must arrive) and
+  DROP otherwise (high-rate sensor streams, where the newest sample is what matters).
+* The session is always closed (``close``), or the process hangs at exit.
+* Never fork after opening: services are started as fresh interpreters (see ``launcher``).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+
+import zenoh
+from pydantic import BaseModel, Field
+
+from .bus import Bus, Publisher, Subscription
+
+log = logging.getLogger(__name__)
+
+
+class ZenohSettings(BaseModel):
+    """How a service joins the Zenoh network (defaults: a client of a router on loopback)."""
+
+    model_config = {"extra": "forbid"}
+
+    mode: str = Field("client", pattern="^(peer|client|router)$")
+    connect: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
+    listen: list[str] = Field(default_factory=list)
+    multicast_scouting: bool = False
+
+    def to_zenoh(self) -> zenoh.Config:
+        cfg = zenoh.Config()
+        cfg.insert_json5("mode", json.dumps(self.mode))
+        cfg.insert_json5("connect/endpoints", json.dumps(self.connect))
+        if self.listen or self.mode == "router":
+            cfg.insert_json5("listen/endpoints", json.dumps(self.listen))
+        cfg.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        return cfg
+
+
+class _ZenohPublisher(Publisher):
+    def __init__(self, pub: zenoh.Publisher, key: str):
+        self._pub = pub
+        self.key = key
+
+    def put(self, payload: bytes) -> None:
+        self._pub.put(payload)
+
+
+class ZenohBus(Bus):
+    """A bus on one Zenoh session, bound to the running event loop."""
+
+    def __init__(self, settings: ZenohSettings | None = None, session: zenoh.Session | None = None):
+        super().__init__()
+        self.settings = settings or ZenohSettings()
+        self._own_session = session is None
+        self.session = session if session is not None else zenoh.open(self.settings.to_zenoh())
+        self._loop = asyncio.get_running_loop()
+        self._entities: list = []
+        self._publishers: dict[tuple[str, bool], _ZenohPublisher] = {}
+
+    def publisher(self, key: str, *, reliable: bool = False) -> Publisher:
+        found = self._publishers.get((key, reliable))
+        if found is None:
+            cc = zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP
+            pub = self.session.declare_publisher(key, congestion_control=cc)
+            self._entities.append(pub)
+            found = self._publishers[(key, reliable)] = _ZenohPublisher(pub, key)
+        return found
+
+    def _attach(self, sub: Subscription) -> None:
+        loop, push = self._loop, sub.inbox.push
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            item = (str(sample.key_expr), sample.payload.to_bytes())
+            try:  # noqa: SIM105 - hot path, cheaper than contextlib.suppress
+                loop.call_soon_threadsafe(push, item)
+            except RuntimeError:  # loop already closed during shutdown
+                pass
+
+        self._entities.append(self.session.declare_subscriber(sub.key, on_sample))
+
+    def declare_token(self, key: str) -> object:
+        token = self.session.liveliness().declare_token(key)
+        self._entities.append(token)
+        return token
+
+    def watch_liveliness(self, key: str, on_change) -> None:
+        """Call ``on_change(key, alive)`` in the loop for tokens appearing or disappearing."""
+        loop = self._loop
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            alive = sample.kind == zenoh.SampleKind.PUT
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(on_change, str(sample.key_expr), alive)
+
+        self._entities.append(
+            self.session.liveliness().declare_subscriber(key, on_sample, history=True)
+        )
+
+    async def close(self) -> None:
+        await super().close()
+        for ent in reversed(self._entities):
+            with contextlib.suppress(Exception):  # already undeclared by a closing session
+                ent.undeclare()
+        self._entities.clear()
+        if self._own_session and not self.session.is_closed():
+            self.session.close()
