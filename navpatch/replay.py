@@ -83,7 +83,10 @@ def render_costmap(costs: np.ndarray, grid: GridSpec, patches: PatchSet | None) 
     for p in sorted(patches.patches if patches else [], key=lambda p: p.action != "REMOVE"):
         rows, cols = grid.region_indices(p.region.to_region())
         colour = np.array(ACTION_COLOURS_BGR[p.action.value], np.uint8)
-        img[rows, cols] = (0.35 * img[rows, cols] + 0.65 * colour).astype(np.uint8)
+        if p.action.value == "REMOVE":  # show what lies under a clearing patch
+            img[rows, cols] = (0.4 * img[rows, cols] + 0.6 * colour).astype(np.uint8)
+        else:
+            img[rows, cols] = colour
     img = img[::-1]
     scale = max(1, 800 // max(costs.shape))
     return cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)

@@ -71,6 +71,7 @@ class Service:
         self._stopping = asyncio.Event()
         self._heartbeat: Publisher | None = None
         self._log_budget: dict[str, int] = {}
+        self._newest: dict[str, float] = {}
 
     # declaration ---------------------------------------------------------------------------
 
@@ -143,6 +144,13 @@ class Service:
             self.timings_ms.append((time.perf_counter() - t0) * 1e3)
 
         return handle
+
+    def check_order(self, stream: str, stamp: float, slack_s: float = 0.0) -> None:
+        """Refuse a stamp older than the newest one seen on ``stream`` (by more than ``slack_s``)."""
+        newest = self._newest.get(stream)
+        if newest is not None and stamp < newest - slack_s:
+            raise Rejected("stamp_out_of_order", f"{stream}: {stamp:.3f} after {newest:.3f}")
+        self._newest[stream] = stamp if newest is None else max(newest, stamp)
 
     def reject(self, reason: str, detail: str) -> None:
         """Count and log a rejected message; the log is rate-limited per reason."""

@@ -20,7 +20,7 @@ import numpy as np
 
 from navpatch.shared.schemas import Intrinsics, Transform
 
-from .world import FLOOR, ROOM, Snapshot
+from .world import ROOM, Snapshot
 
 GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
 """Azimuth step of the spiral pattern (radians); successive rays never line up."""
@@ -76,27 +76,42 @@ class Camera:
 
     @cached_property
     def _rays(self) -> np.ndarray:
-        """(H*W, 3) float32 optical-frame rays (x/z, y/z, 1): their ray parameter is z-depth."""
+        """(3, H*W) float32 optical-frame rays (x/z, y/z, 1), rows of components: a ray's
+        parameter is its z-depth."""
         k = self.intrinsics
         v, u = np.mgrid[0 : self.height, 0 : self.width].astype(np.float64)
         x = (u - k.cx) / k.fx
         y = (v - k.cy) / k.fy
-        return np.stack([x, y, np.ones_like(x)], axis=-1).reshape(-1, 3).astype(np.float32)
+        return np.stack([x, y, np.ones_like(x)]).reshape(3, -1).astype(np.float32)
+
+    @cached_property
+    def _ray_norms(self) -> np.ndarray:
+        return np.sqrt((self._rays.astype(np.float64) ** 2).sum(axis=0)).astype(np.float32)
 
     def pose_in_map(self, base_in_map: np.ndarray) -> np.ndarray:
         return base_in_map @ self.extrinsic.matrix()
 
-    def render(self, snapshot: Snapshot, base_in_map: np.ndarray, colors: dict[int, tuple]):
+    def render(
+        self,
+        snapshot: Snapshot,
+        base_in_map: np.ndarray,
+        colors: dict[int, tuple[int, int, int]],
+        with_rgb: bool = True,
+    ) -> CameraView:
         """Depth, instances and RGB seen from the robot pose ``base_in_map`` (4x4).
 
-        ``colors`` maps instance id -> RGB of each object; floor and walls are plain.
+        ``colors`` maps instance id -> RGB of each object; floor and walls are plain. Without
+        ``with_rgb`` the colour image is all zeros (ground-truth lookups skip the shading).
         """
         cam = self.pose_in_map(base_in_map)
         origin = cam[:3, 3].astype(np.float32)
-        dirs = self._rays @ cam[:3, :3].T.astype(np.float32)
-        hits = snapshot.cast(origin, dirs)
+        dirs = (cam[:3, :3].astype(np.float32) @ self._rays).T  # (N, 3) view of (3, N) rows
+        hits = snapshot.cast(origin, dirs, self._ray_norms)
         depth = np.where(hits.hit & (hits.t <= self.max_depth_m), hits.t, 0.0)
-        rgb = self._shade(snapshot, origin, dirs, hits, colors)
+        if with_rgb:
+            rgb = self._shade(snapshot, origin, dirs, hits, colors)
+        else:
+            rgb = np.zeros((len(hits.t), 3), dtype=np.uint8)
         shape = (self.height, self.width)
         return CameraView(
             depth_m=depth.astype(np.float32).reshape(shape),
@@ -104,26 +119,30 @@ class Camera:
             rgb=rgb.reshape(*shape, 3),
         )
 
-    @staticmethod
-    def _shade(snapshot, origin, dirs, hits, colors) -> np.ndarray:
+    def _shade(self, snapshot, origin, dirs, hits, colors) -> np.ndarray:
         """Flat colours, Lambert-like shading by the normal and a gentle darkening with range."""
-        palette = [FLOOR_RGB, WALL_RGB] + [colors.get(int(i), (200, 0, 200)) for i in snapshot.ids[2:]]
-        palette = np.asarray(palette + [MISS_RGB], dtype=np.float32)
+        objects = [colors.get(int(i), (200, 0, 200)) for i in snapshot.ids[2:]]
+        palette = np.asarray([FLOOR_RGB, WALL_RGB, *objects, MISS_RGB], dtype=np.float32)
         prim = np.where(hits.hit, hits.prim, len(palette) - 1)
-        base = palette[prim]
-        norm = np.sqrt(np.einsum("ij,ij->i", dirs, dirs))
-        cos_in = np.ones(len(dirs), dtype=np.float32)
-        cos_in[prim == FLOOR] = np.abs(dirs[prim == FLOOR, 2]) / norm[prim == FLOOR]
-        rest = hits.hit & (prim != FLOOR)
-        if rest.any():
+        norm = self._ray_norms
+        d = dirs.T  # (3, N) rows
+        cos_in = np.abs(d[2]) / norm  # the floor's normal is z
+        walls = np.flatnonzero(prim == ROOM)
+        if walls.size:
+            # inner wall faces: Room.normals' rule (nearest face) on component rows, far faster
+            room, tw = snapshot.room, hits.t[walls]
+            px, py = origin[0] + tw * d[0, walls], origin[1] + tw * d[1, walls]
+            on_x = np.minimum(px, room.size_x_m - px) < np.minimum(py, room.size_y_m - py)
+            along = np.where(on_x, np.abs(d[0, walls]), np.abs(d[1, walls])) / norm[walls]
+            cos_in[walls] = 0.6 + 0.4 * along
+        rest = np.flatnonzero(hits.prim >= 2)
+        if rest.size:
             points = origin + hits.t[rest, None] * dirs[rest]
             normals = snapshot.normals(points, hits.prim[rest]).astype(np.float32)
             cos_in[rest] = np.abs(np.einsum("ij,ij->i", normals, dirs[rest])) / norm[rest]
-        cos_in[prim == ROOM] = 0.6 + 0.4 * cos_in[prim == ROOM]
-        rng = np.where(hits.hit, hits.t * norm, 0.0)
-        light = (0.45 + 0.55 * cos_in) / (1.0 + 0.04 * rng)
-        light[~hits.hit] = 1.0
-        return np.clip(base * light[:, None], 0, 255).astype(np.uint8)
+        light = (0.45 + 0.55 * cos_in) / (1.0 + 0.04 * np.where(hits.hit, hits.t * norm, 0.0))
+        light[~hits.hit] = 1.0  # light <= 1, so the colours stay within 0..255
+        return (palette.take(prim, axis=0) * light[:, None]).astype(np.uint8)
 
 
 @dataclass(frozen=True)

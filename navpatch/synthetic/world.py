@@ -28,9 +28,20 @@ FLOOR, ROOM = 0, 1
 """Primitive indices of the floor and the room walls in every snapshot; objects follow."""
 
 
-def _nonzero(d: np.ndarray) -> np.ndarray:
-    """Direction components with exact zeros nudged, so slab divisions give +-inf, never NaN."""
-    return np.where(np.abs(d) < 1e-12, np.copysign(1e-12, d), d)
+def _slabs(o, d, half) -> tuple[np.ndarray, np.ndarray]:
+    """Slab method on component rows: entry and exit parameters of rays in a centred box.
+
+    ``fmin``/``fmax`` skip the NaN of ``0 * inf`` (a ray parallel to a slab, starting on it).
+    """
+    t_near = t_far = None
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for ok, dk, hk in zip(o, d, half, strict=True):
+            inv = 1.0 / dk
+            a, b = (-hk - ok) * inv, (hk - ok) * inv
+            lo, hi = np.fmin(a, b), np.fmax(a, b)
+            t_near = lo if t_near is None else np.fmax(t_near, lo)
+            t_far = hi if t_far is None else np.fmin(t_far, hi)
+    return t_near, t_far
 
 
 @dataclass(frozen=True)
@@ -45,34 +56,34 @@ class Box:
         cx, cy, cz = self.center
         return replace(self, center=(cx + dx, cy + dy, cz))
 
-    def _to_local(self, v: np.ndarray, point: bool) -> np.ndarray:
-        if point:
-            v = v - np.asarray(self.center, dtype=v.dtype)
+    def _rotate_in(self, x, y):
+        """Map-frame (x, y) components into the box frame."""
         if self.yaw == 0.0:
-            return v
+            return x, y
         c, s = math.cos(self.yaw), math.sin(self.yaw)
-        x, y = v[..., 0], v[..., 1]
-        return np.stack([c * x + s * y, -s * x + c * y, v[..., 2]], axis=-1)
+        return c * x + s * y, -s * x + c * y
 
-    def intersect(self, origin: np.ndarray, dirs: np.ndarray) -> np.ndarray:
-        """Entry ray parameter per ray (inf on a miss); rays starting inside do not hit."""
-        o = self._to_local(origin, point=True)
-        inv = 1.0 / _nonzero(self._to_local(dirs, point=False))
-        half = 0.5 * np.asarray(self.size, dtype=dirs.dtype)
-        t1 = (-half - o) * inv
-        t2 = (half - o) * inv
-        t_near = np.minimum(t1, t2).max(axis=-1)
-        t_far = np.maximum(t1, t2).min(axis=-1)
+    def intersect(self, o: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """Entry ray parameter per ray (inf on a miss) for origins ``o`` (3, 1) or (3, N) and
+        directions ``d`` (3, N); rays starting inside the box do not hit it."""
+        ox, oy = self._rotate_in(o[0] - self.center[0], o[1] - self.center[1])
+        dx, dy = self._rotate_in(d[0], d[1])
+        half = [0.5 * v for v in self.size]
+        t_near, t_far = _slabs((ox, oy, o[2] - self.center[2]), (dx, dy, d[2]), half)
         return np.where((t_near <= t_far) & (t_near > T_MIN), t_near, np.inf)
 
     def normals(self, points: np.ndarray) -> np.ndarray:
-        """Outward unit normals at surface points: the face whose slab the point is closest to."""
-        p = self._to_local(points, point=True) / (0.5 * np.asarray(self.size))
-        axis = np.abs(p).argmax(axis=-1)
-        n = np.zeros_like(points, dtype=np.float64)
-        n[np.arange(len(points)), axis] = np.sign(p[np.arange(len(points)), axis])
+        """Outward unit normals at (N, 3) surface points: the face the point is closest to."""
+        px, py = self._rotate_in(points[:, 0] - self.center[0], points[:, 1] - self.center[1])
+        pz = points[:, 2] - self.center[2]
+        ax, ay, az = (np.abs(p) / (0.5 * h) for p, h in zip((px, py, pz), self.size, strict=True))
+        on_x = (ax >= ay) & (ax >= az)
+        on_y = ~on_x & (ay >= az)
+        nx = np.where(on_x, np.sign(px), 0.0)
+        ny = np.where(on_y, np.sign(py), 0.0)
+        nz = np.where(on_x | on_y, 0.0, np.sign(pz))
         c, s = math.cos(self.yaw), math.sin(self.yaw)
-        return np.stack([c * n[:, 0] - s * n[:, 1], s * n[:, 0] + c * n[:, 1], n[:, 2]], axis=1)
+        return np.stack([c * nx - s * ny, s * nx + c * ny, nz], axis=1)
 
     def bounding_sphere(self) -> tuple[np.ndarray, float]:
         return np.asarray(self.center, dtype=np.float64), 0.5 * float(np.linalg.norm(self.size))
@@ -82,8 +93,7 @@ class Box:
         hx, hy = 0.5 * self.size[0], 0.5 * self.size[1]
         local = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]])
         c, s = math.cos(self.yaw), math.sin(self.yaw)
-        rot = np.array([[c, -s], [s, c]])
-        return local @ rot.T + np.asarray(self.center[:2])
+        return local @ np.array([[c, s], [-s, c]]) + np.asarray(self.center[:2])
 
 
 @dataclass(frozen=True)
@@ -98,37 +108,34 @@ class Cylinder:
     def translated(self, dx: float, dy: float) -> Cylinder:
         return replace(self, center_xy=(self.center_xy[0] + dx, self.center_xy[1] + dy))
 
-    def intersect(self, origin: np.ndarray, dirs: np.ndarray) -> np.ndarray:
-        px = origin[..., 0] - self.center_xy[0]
-        py = origin[..., 1] - self.center_xy[1]
-        oz = origin[..., 2]
-        dx, dy, dz = dirs[..., 0], dirs[..., 1], dirs[..., 2]
-        # side: |p + t d|^2 = r^2 in the ground plane, entering root
-        a = dx * dx + dy * dy
-        b = px * dx + py * dy
-        c = px * px + py * py - self.radius**2
-        disc = b * b - a * c
-        with np.errstate(invalid="ignore", divide="ignore"):
+    def intersect(self, o: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """Nearest entry through the side or a cap; same array layout as ``Box.intersect``."""
+        px, py, oz = o[0] - self.center_xy[0], o[1] - self.center_xy[1], o[2]
+        dx, dy, dz = d
+        r2 = self.radius**2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            # side: |p + t d|^2 = r^2 in the ground plane, entering root
+            a = dx * dx + dy * dy
+            b = px * dx + py * dy
+            disc = b * b - a * (px * px + py * py - r2)
             t = (-b - np.sqrt(np.maximum(disc, 0.0))) / a
-        z = oz + t * dz
-        ok = (disc >= 0) & (a > 1e-12) & (t > T_MIN) & (z >= self.z0) & (z <= self.z1)
-        t = np.where(ok, t, np.inf)
-        # caps
-        for zc in (self.z0, self.z1):
-            tc = (zc - oz) / _nonzero(dz)
-            x, y = px + tc * dx, py + tc * dy
-            ok = (tc > T_MIN) & (x * x + y * y <= self.radius**2) & (tc < t)
-            t = np.where(ok, tc, t)
+            z = oz + t * dz
+            ok = (disc >= 0) & (a > 1e-12) & (t > T_MIN) & (z >= self.z0) & (z <= self.z1)
+            t = np.where(ok, t, np.inf)
+            for zc in (self.z0, self.z1):
+                tc = (zc - oz) / dz
+                x, y = px + tc * dx, py + tc * dy
+                ok = (tc > T_MIN) & (x * x + y * y <= r2) & (tc < t)
+                t = np.where(ok, tc, t)
         return t
 
     def normals(self, points: np.ndarray) -> np.ndarray:
-        n = np.zeros_like(points, dtype=np.float64)
-        radial = points[:, :2] - np.asarray(self.center_xy)
-        on_cap = np.minimum(np.abs(points[:, 2] - self.z1), np.abs(points[:, 2] - self.z0)) < 1e-4
-        r = np.linalg.norm(radial, axis=1, keepdims=True)
-        n[:, :2] = radial / np.maximum(r, 1e-9)
-        n[on_cap] = 0.0
-        n[on_cap, 2] = np.where(np.abs(points[on_cap, 2] - self.z1) < 1e-4, 1.0, -1.0)
+        """Radial normals on the side, +-z on the caps, at (N, 3) surface points."""
+        n = np.zeros((len(points), 3))
+        n[:, :2] = points[:, :2] - np.asarray(self.center_xy)
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
+        for zc, sign in ((self.z1, 1.0), (self.z0, -1.0)):
+            n[np.abs(points[:, 2] - zc) < 1e-4] = (0.0, 0.0, sign)
         return n
 
     def bounding_sphere(self) -> tuple[np.ndarray, float]:
@@ -166,33 +173,34 @@ class Room:
         )
 
     def contains(self, xy: np.ndarray) -> np.ndarray:
-        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        return (xy[:, 0] > 0) & (xy[:, 0] < self.size_x_m) & (xy[:, 1] > 0) & (xy[:, 1] < self.size_y_m)
+        """Which (N, 2) ground points lie strictly inside the walls."""
+        x, y = np.asarray(xy, dtype=np.float64).reshape(-1, 2).T
+        return (x > 0) & (x < self.size_x_m) & (y > 0) & (y < self.size_y_m)
 
-    def intersect(self, origin: np.ndarray, dirs: np.ndarray) -> np.ndarray:
-        """Wall hits. From inside the room this is the exit through the inner faces (one cheap
-        pass for all four walls); from outside, the nearest wall box by the slab method."""
-        starts = np.asarray(origin).reshape(-1, 3)
-        inside = bool(np.all(self.contains(starts[:, :2])))
-        if not inside or np.any(starts[:, 2] > self.wall_height_m):
-            t = np.full(dirs.shape[:-1], np.inf, dtype=dirs.dtype)
+    def intersect(self, o: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """Wall hits, same array layout as ``Box.intersect``. From inside the room this is the
+        exit through the inner faces, one cheap pass for all four walls; from outside (or above
+        the walls) it is the nearest wall box by the slab method."""
+        starts = np.stack(np.broadcast_arrays(o[0], o[1]), axis=-1).reshape(-1, 2)
+        if not self.contains(starts).all() or np.any(o[2] > self.wall_height_m):
+            t = np.full(d.shape[1:], np.inf, dtype=d.dtype)
             for wall in self.walls():
-                t = np.minimum(t, wall.intersect(origin, dirs))
+                t = np.minimum(t, wall.intersect(o, d))
             return t
-        d = _nonzero(dirs)
-        tx = (np.where(d[..., 0] > 0, self.size_x_m, 0.0) - origin[..., 0]) / d[..., 0]
-        ty = (np.where(d[..., 1] > 0, self.size_y_m, 0.0) - origin[..., 1]) / d[..., 1]
-        t = np.minimum(tx, ty)
-        z = origin[..., 2] + t * dirs[..., 2]
-        return np.where((z >= 0.0) & (z <= self.wall_height_m), t, np.inf)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv_x, inv_y = 1.0 / d[0], 1.0 / d[1]
+            # the origin is inside, so of the two faces of an axis the exit is the positive one
+            tx = np.fmax((self.size_x_m - o[0]) * inv_x, -o[0] * inv_x)
+            ty = np.fmax((self.size_y_m - o[1]) * inv_y, -o[1] * inv_y)
+        t = np.fmin(tx, ty)
+        z = o[2] + t * d[2]
+        return np.where((z >= 0.0) & (z <= self.wall_height_m), t, np.inf).astype(d.dtype)
 
     def normals(self, points: np.ndarray) -> np.ndarray:
-        """Normals of the inner faces, pointing into the room."""
-        p = points[:, :2]
-        dist = np.stack([p[:, 0], self.size_x_m - p[:, 0], p[:, 1], self.size_y_m - p[:, 1]], 1)
-        face = dist.argmin(axis=1)
-        table = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0]], dtype=np.float64)
-        return table[face]
+        """Normals of the inner faces (pointing into the room) at (N, 3) wall points."""
+        x, y = points[:, 0], points[:, 1]
+        face = np.stack([x, self.size_x_m - x, y, self.size_y_m - y], 1).argmin(axis=1)
+        return np.array([[1.0, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0]])[face]
 
 
 @dataclass(frozen=True)
@@ -251,10 +259,6 @@ class RayHits:
     def hit(self) -> np.ndarray:
         return self.prim >= 0
 
-    @property
-    def is_wall(self) -> np.ndarray:
-        return self.prim == ROOM
-
 
 class Snapshot:
     """The world frozen at one instant: the floor, the room, then every present object."""
@@ -263,43 +267,57 @@ class Snapshot:
         self.room = room
         self.shapes: list[Shape] = [s for _, s in objects]
         self.ids = np.array([0, 0] + [i for i, _ in objects], dtype=np.int32)
+        self._ids_by_prim = np.concatenate([[0], self.ids]).astype(np.int32)  # [0] for a miss
 
-    def cast(self, origin: np.ndarray, dirs: np.ndarray) -> RayHits:
-        """Nearest hit of each ray ``origin + t * dirs[k]`` (origin (3,) or (N, 3))."""
-        origin = np.asarray(origin, dtype=dirs.dtype)
-        n = dirs.shape[0]
-        # floor z = 0, seen from above
-        t = np.where(dirs[:, 2] < 0, -origin[..., 2] / _nonzero(dirs[:, 2]), np.inf)
-        t = np.where(t > T_MIN, t, np.inf).astype(dirs.dtype)
-        prim = np.where(np.isfinite(t), FLOOR, -1).astype(np.int16)
-        t_room = self.room.intersect(origin, dirs)
+    def cast(
+        self, origin: np.ndarray, dirs: np.ndarray, dir_norms: np.ndarray | None = None
+    ) -> RayHits:
+        """Nearest hit of each ray ``origin + t * dirs[k]``.
+
+        ``origin`` is (3,), shared by every ray (a sensor), or (N, 3); ``dirs`` is (N, 3) in
+        float32 or float64, which sets the precision. ``dir_norms`` (N,) saves recomputing the
+        direction lengths when the caller knows them (a camera's fixed rays).
+        """
+        dirs = np.asarray(dirs)
+        dtype = dirs.dtype if dirs.dtype in (np.float32, np.float64) else np.float64
+        d = np.ascontiguousarray(dirs.T, dtype=dtype)  # (3, N) component rows
+        single = np.ndim(origin) == 1
+        o = np.asarray(origin, dtype=dtype)
+        o = o.reshape(3, 1) if single else np.ascontiguousarray(o.T)
+        # floor z = 0, seen from above; then the walls; then each object
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = -o[2] / d[2]
+        t = np.where((t > T_MIN) & (d[2] < 0), t, np.inf)
+        prim = np.where(t < np.inf, np.int16(FLOOR), np.int16(-1))
+        t_room = self.room.intersect(o, d)
         closer = t_room < t
-        t, prim = np.where(closer, t_room, t), np.where(closer, ROOM, prim).astype(np.int16)
-        single = origin.ndim == 1
+        t = np.where(closer, t_room, t)
+        prim = np.where(closer, np.int16(ROOM), prim)
+        if single and self.shapes and dir_norms is None:
+            dir_norms = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
         for k, shape in enumerate(self.shapes):
-            rays = self._candidates(shape, origin, dirs) if single else np.arange(n)
-            if rays.size == 0:
-                continue
-            o = origin if single else origin[rays]
-            tk = shape.intersect(o, dirs[rays]).astype(dirs.dtype)
+            if single:
+                rays = self._candidates(shape, o[:, 0], d, dir_norms)
+                tk = shape.intersect(o, d[:, rays])
+            else:
+                rays = np.arange(d.shape[1])
+                tk = shape.intersect(o, d)
             closer = tk < t[rays]
             t[rays[closer]] = tk[closer]
             prim[rays[closer]] = 2 + k
-        instance = np.where(prim >= 0, self.ids[np.maximum(prim, 0)], 0).astype(np.int32)
-        return RayHits(t=t, prim=prim, instance=instance)
+        return RayHits(t=t, prim=prim, instance=self._ids_by_prim[prim + 1])
 
     @staticmethod
-    def _candidates(shape: Shape, origin: np.ndarray, dirs: np.ndarray) -> np.ndarray:
+    def _candidates(shape: Shape, origin, d: np.ndarray, norms: np.ndarray) -> np.ndarray:
         """Indices of rays inside the cone from ``origin`` around the shape's bounding sphere."""
         centre, radius = shape.bounding_sphere()
         v = centre - origin.astype(np.float64)
         dist = float(np.linalg.norm(v))
         if dist <= radius:
-            return np.arange(dirs.shape[0])
+            return np.arange(d.shape[1])
         cos_half = math.sqrt(1.0 - (radius / dist) ** 2)
-        along = dirs @ v.astype(dirs.dtype)
-        norm = np.sqrt(np.einsum("ij,ij->i", dirs, dirs))
-        return np.flatnonzero(along >= norm * (dist * cos_half - 1e-6))
+        along = v.astype(d.dtype) @ d
+        return np.flatnonzero(along >= norms * (dist * cos_half - 1e-6))
 
     def normals(self, points: np.ndarray, prim: np.ndarray) -> np.ndarray:
         """Unit surface normals at hit points of the given primitives (zeros for misses)."""

@@ -25,6 +25,7 @@ class BridgeNode(Service):
         self.on(keys.costmap, Costmap, self.on_costmap, latest_only=True)
 
     def on_costmap(self, costmap: Costmap) -> None:
+        self.check_order("costmap", costmap.stamp)
         self.last_stamp = costmap.stamp
         self.out.put(
             OccupancyGrid(

@@ -23,6 +23,7 @@ from collections.abc import Iterable
 from typing import Any, NamedTuple
 
 import numpy as np
+
 from navpatch.shared.grid import GridSpec, Region
 
 from .config import FusionConfig

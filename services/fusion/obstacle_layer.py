@@ -7,9 +7,11 @@ It behaves like Nav2's ObstacleLayer with the decay of STVL (the layer the paper
   before either). A ground return or a ceiling return says nothing about the 2D cells its ray
   passes over, since the ray runs above or below the obstacles there.
 * clearing: a ray from the sensor's cell to each point's cell, cut at raytrace_max_range_m,
-  clears every cell it crosses except the endpoint. Rays go cell to cell as Nav2's Bresenham
-  does, so points that share an endpoint cell share one ray: a scan of 20k points becomes a few
-  thousand rays, traced together with numpy.
+  clears every cell it crosses except the endpoint. Rays go cell to cell (8-connected
+  Bresenham, as Nav2's raytraceLine), so points that share an endpoint cell share one ray: a
+  scan of 20k wall and object returns becomes a few thousand rays, drawn in one
+  ``cv2.polylines`` call into a window around the sensor (about 4-5 ms for such a scan on
+  2 cores; 20k returns scattered over an area, 20k distinct rays, take about 20 ms).
 * marking, after clearing (so a cell hit in this scan survives the rays of this scan): a point
   within obstacle_max_range_m (horizontal distance) stamps its cell with the scan's time.
 * decay: ``costs(stamp)`` is LETHAL 254 where a cell was last marked within obstacle_decay_s of
@@ -25,6 +27,7 @@ import sys
 
 import cv2
 import numpy as np
+
 from navpatch.shared.grid import GridSpec
 
 from .config import FusionConfig
@@ -145,8 +148,12 @@ class ObstacleLayer:
         seen[(drawn > 0) & (seen <= stamp)] = -np.inf
 
     def _prune_boxes(self) -> None:
-        """Forget boxes whose marks have decayed even at the newest stamp seen."""
-        horizon = self._latest_stamp - self.config.obstacle_decay_s
+        """Forget boxes whose marks have decayed a full decay period before the newest stamp.
+
+        The spare period keeps queries stamped a little before the newest scan (a publish
+        timer lagging the LiDAR) off the slow full-grid path of ``live_window``.
+        """
+        horizon = self._latest_stamp - 2.0 * self.config.obstacle_decay_s
         old = [s for s, _ in self._boxes if s < horizon]
         if old:
             self._pruned_stamp = max(self._pruned_stamp, *old)

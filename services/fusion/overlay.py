@@ -22,6 +22,7 @@ from typing import Any
 
 import cv2
 import numpy as np
+
 from navpatch.shared.grid import GridSpec, Region
 
 ACTIONS = ("ADD", "REMOVE", "EXTEND")
@@ -30,6 +31,7 @@ LETHAL = 254
 INSCRIBED = 253
 Box = tuple[int, int, int, int]  # (row0, row1, col0, col1), half-open
 Raster = tuple[np.ndarray, Box]  # flat cell indices in the grid, their bounding box
+RegionKey = tuple[str, float, bytes]
 # a cv2 call costs about as much as handling this many cells: boxes merge below it (measured)
 _CALL_COST_CELLS = 20_000
 
@@ -49,18 +51,23 @@ class PatchOverlay:
         self,
         grid: GridSpec,
         patches: Iterable[tuple[Any, Region]] = (),
-        cache: dict[Region, Raster] | None = None,
+        cache: dict[RegionKey, Raster] | None = None,
     ) -> None:
-        """Rasterise ``patches``; ``cache`` holds the rasters of an earlier overlay's regions."""
+        """Rasterise ``patches``; ``cache`` holds the rasters of an earlier overlay's regions.
+
+        Regions are recognised by content, so a patch set that arrives again as new objects
+        (each message decodes to fresh regions) costs no rasterising.
+        """
         self.grid = grid
         old = cache or {}
-        self.raster_by_region: dict[Region, Raster] = {}
+        self.raster_by_region: dict[RegionKey, Raster] = {}
         flats: dict[str, list[np.ndarray]] = {a: [] for a in ACTIONS}
         self.lethal_boxes: list[Box] = []
         for action, region in patches:
             name = action_name(action)
-            raster = self.raster_by_region.get(region) or old.get(region) or self._raster(region)
-            self.raster_by_region[region] = raster
+            key = region_key(region)
+            raster = self.raster_by_region.get(key) or old.get(key) or self._raster(region)
+            self.raster_by_region[key] = raster
             flat, box = raster
             if flat.size == 0:
                 continue
@@ -98,6 +105,11 @@ class PatchOverlay:
             labels.setflags(write=False)
             self._labels = labels
         return self._labels
+
+
+def region_key(region: Region) -> RegionKey:
+    """What identifies a region's cells: frame, resolution and the sorted cell bytes."""
+    return (region.frame_id, float(region.resolution_m), region.cells.tobytes())
 
 
 def _concat(parts: Sequence[np.ndarray]) -> np.ndarray:
@@ -145,6 +157,7 @@ def inflate(costs: np.ndarray, kernel: np.ndarray | None, box: Box | None = None
     if r0 >= r1 or c0 >= c1:
         return
     window = costs[r0:r1, c0:c1]
-    grown = cv2.dilate(cv2.compare(window, LETHAL, cv2.CMP_EQ), kernel)
-    cv2.bitwise_and(grown, INSCRIBED, dst=grown)
+    # numpy for the comparisons: cv2 reads a tiny array beside a scalar as a scalar itself
+    grown = cv2.dilate((window == LETHAL).view(np.uint8), kernel)  # 0 / 1
+    np.multiply(grown, INSCRIBED, out=grown)
     np.maximum(window, grown, out=window)

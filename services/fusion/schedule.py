@@ -27,6 +27,7 @@ import numpy as np
 
 from navpatch.shared.messages import Costmap, LidarScan, PatchSet
 from navpatch.shared.schemas import Action
+from navpatch.shared.service import Rejected
 
 from .core import FusionCore
 
@@ -65,12 +66,17 @@ class FusionSchedule:
     # inputs --------------------------------------------------------------------------------
 
     def add_scan(self, scan: LidarScan) -> list[Costmap]:
+        if self.next_tick is not None and scan.stamp < (self.next_tick - 1) / self.rate_hz:
+            raise Rejected("stamp_out_of_order", f"scan {scan.stamp:.3f} older than the last tick")
         stamps = [s.stamp for s in self._scans]
         i = bisect.bisect_right(stamps, scan.stamp)
         self._scans.insert(i, _Scan(scan.stamp, scan.points, scan.extrinsic.matrix()))
         return self.add_sensor_time(scan.stamp)
 
     def add_patch_set(self, ps: PatchSet) -> list[Costmap]:
+        if ps.stamp < self.patch_clock:
+            detail = f"patch set {ps.stamp:.3f} older than {self.patch_clock:.3f}"
+            raise Rejected("stamp_out_of_order", detail)
         stamps = [s.stamp for s in self._sets]
         self._sets.insert(bisect.bisect_right(stamps, ps.stamp), ps)
         self.patch_clock = max(self.patch_clock, ps.stamp)

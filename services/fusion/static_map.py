@@ -26,6 +26,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import yaml
+
 from navpatch.shared.grid import GridSpec
 
 from .config import FusionConfig
@@ -240,7 +241,7 @@ def write_map(path_yaml: str | Path, grid: GridSpec, costs: np.ndarray) -> Path:
     LETHAL 254 is written occupied, UNKNOWN 255 unknown, every other cost free: inflation (253)
     and soft costs are derived layers that Nav2 recomputes, not map content. Pixels and the
     thresholds are map_saver's, with free_thresh 0.196 so that unknown reads back as unknown.
-    Returns the image path.
+    Returns the YAML path, the one to load.
     """
     costs = np.asarray(costs)
     if costs.shape != grid.shape:
@@ -262,4 +263,4 @@ def write_map(path_yaml: str | Path, grid: GridSpec, costs: np.ndarray) -> Path:
         "free_thresh": _WRITE_FREE_THRESH,
     }
     path_yaml.write_text(yaml.safe_dump(doc, sort_keys=False))
-    return image_path
+    return path_yaml

@@ -10,11 +10,11 @@ depth (hundreds of neighbours per point within 0.12 m) costs tens of millisecond
 1. points are binned into voxels of side ``d / sqrt(3)``; two points of one voxel are closer than
    ``d``, so every voxel is connected inside;
 2. one representative point per voxel; representatives within ``d`` link their voxels
-   (``cKDTree.query_pairs``, ``connected_components``), giving components that are unions of
+   (``cKDTree.query_pairs``, then connected components), giving components that are unions of
    true ones' parts;
-3. only a pair involving a non-representative point can be missing from step 2, so each part
-   holding such points is tested against every other part whose bounding box comes within ``d``
-   (nearest-neighbour query), and parts that touch are merged.
+3. only a pair involving a non-representative point can be missing from step 2, so the parts
+   holding such points search for their pairs with other parts (``sparse_distance_matrix``)
+   and parts that touch are merged.
 """
 
 from __future__ import annotations
@@ -23,64 +23,85 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-_BRUTE_FORCE_PAIRS = 65536
+_SMALL_PART_POINTS = 64
 
 
-def _touches(a: np.ndarray, b: np.ndarray, distance_m: float) -> bool:
-    """Whether some point of ``a`` lies within ``distance_m`` of some point of ``b``."""
-    if a.shape[0] * b.shape[0] <= _BRUTE_FORCE_PAIRS:
-        d2 = ((a[:, None, :] - b[None, :, :]) ** 2).sum(axis=2)
-        return bool(d2.min() <= distance_m * distance_m)
-    bound = np.nextafter(distance_m, np.inf)
-    dist, _ = cKDTree(b).query(a, k=1, distance_upper_bound=bound)
-    return bool((dist <= distance_m).any())
+def components(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """(n,) lowest node id of each node's connected component, for undirected edges (i, j).
+
+    Hook and compress in numpy: every root adopts the lowest root across its edges, then
+    pointers are jumped to their roots, until no edge joins two roots. A few vectorised rounds
+    replace ``scipy.sparse.csgraph``, whose per-call validation costs more than the work here.
+    """
+    labels = np.arange(n)
+    i = np.asarray(i, dtype=np.int64)
+    j = np.asarray(j, dtype=np.int64)
+    while True:
+        li, lj = labels[i], labels[j]
+        cross = li != lj
+        if not cross.any():
+            return labels
+        li, lj = li[cross], lj[cross]
+        low = np.minimum(li, lj)
+        np.minimum.at(labels, li, low)
+        np.minimum.at(labels, lj, low)
+        while True:
+            jumped = labels[labels]
+            if np.array_equal(jumped, labels):
+                break
+            labels = jumped
+
+
+def _box_filter(pts_t: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Mask of the columns of (3, N) points inside the box [lo, hi]."""
+    inside = (pts_t[0] >= lo[0]) & (pts_t[0] <= hi[0])
+    for k in (1, 2):
+        inside &= (pts_t[k] >= lo[k]) & (pts_t[k] <= hi[k])
+    return inside
 
 
 def _merge_parts(
     points: np.ndarray, part: np.ndarray, n_parts: int, hidden: np.ndarray, distance_m: float
 ) -> np.ndarray:
-    """Merge parts linked by a pair that the representative search could not see (step 3)."""
-    order = np.argsort(part, kind="stable")
+    """(n_parts,) root of each part once the parts linked by a pair that the representative
+    search could not see are merged (step 3).
+
+    Only parts holding non-representative points need a search. A small one asks for every
+    neighbour of its points (cheap where points are sparse); a large one, found only where
+    points are dense and so few in number, asks for its pairs with the other parts' points near
+    its bounding box. Both are single ``sparse_distance_matrix`` calls, exact to the distance.
+    """
     sizes = np.bincount(part, minlength=n_parts)
-    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    sorted_pts = points[order]
-    lo = np.minimum.reduceat(sorted_pts, starts, axis=0)
-    hi = np.maximum.reduceat(sorted_pts, starts, axis=0)
     has_hidden = np.zeros(n_parts, dtype=bool)
     has_hidden[part[hidden]] = True
-
-    parent = np.arange(n_parts)
-
-    def find(x: int) -> int:
-        while parent[x] != x:
-            parent[x] = parent[parent[x]]
-            x = int(parent[x])
-        return x
-
-    d2 = distance_m * distance_m
-    for a in np.flatnonzero(has_hidden):
-        gap = np.maximum(0.0, np.maximum(lo - hi[a], lo[a] - hi))
-        near = np.flatnonzero((gap * gap).sum(axis=1) <= d2)
-        pts_a = sorted_pts[starts[a] : starts[a] + sizes[a]]
-        for b in near:
-            if b == a or (has_hidden[b] and b < a):  # (b, a) was already tested from b
-                continue
-            ra, rb = find(int(a)), find(int(b))
-            if ra == rb:
-                continue
-            box = (pts_a >= lo[b] - distance_m).all(axis=1) & (pts_a <= hi[b] + distance_m).all(
-                axis=1
-            )
-            if box.any() and _touches(
-                pts_a[box], sorted_pts[starts[b] : starts[b] + sizes[b]], distance_m
-            ):
-                parent[max(ra, rb)] = min(ra, rb)
-    roots = np.array([find(i) for i in range(n_parts)])
-    return roots[part]
+    small = has_hidden & (sizes <= _SMALL_PART_POINTS)
+    edges_i: list[np.ndarray] = []
+    edges_j: list[np.ndarray] = []
+    if small.any():
+        src = np.flatnonzero(small[part])
+        near = cKDTree(points[src]).sparse_distance_matrix(
+            cKDTree(points), distance_m, output_type="ndarray"
+        )
+        edges_i.append(part[src[near["i"]]])
+        edges_j.append(part[near["j"]])
+    pts_t = np.ascontiguousarray(points.T)
+    for a in np.flatnonzero(has_hidden & ~small):
+        own = part == a
+        own_t = pts_t[:, own]
+        lo, hi = own_t.min(axis=1) - distance_m, own_t.max(axis=1) + distance_m
+        others = np.flatnonzero(~own & _box_filter(pts_t, lo, hi))
+        if others.size == 0:
+            continue
+        near = cKDTree(own_t.T).sparse_distance_matrix(
+            cKDTree(points[others]), distance_m, output_type="ndarray"
+        )
+        edges_i.append(np.full(near.size, a, dtype=np.int64))
+        edges_j.append(part[others[near["j"]]])
+    if not edges_i:
+        return np.arange(n_parts)
+    return components(n_parts, np.concatenate(edges_i), np.concatenate(edges_j))
 
 
 def connected_clusters(points: np.ndarray, distance_m: float) -> np.ndarray:
@@ -91,24 +112,34 @@ def connected_clusters(points: np.ndarray, distance_m: float) -> np.ndarray:
         return np.zeros(n, dtype=np.int64)
     # 1. voxels of side d/sqrt(3): each is connected inside
     side = distance_m / math.sqrt(3.0) * (1.0 - 1e-9)
-    vox = np.floor(p / side).astype(np.int64)
-    vox -= vox.min(axis=0)
-    dims = vox.max(axis=0) + 1
-    keys = (vox[:, 0] * dims[1] + vox[:, 1]) * dims[2] + vox[:, 2]
-    _, first, voxel_of = np.unique(keys, return_index=True, return_inverse=True)
-    voxel_of = voxel_of.reshape(-1)
-    m = first.size
+    scaled = np.ascontiguousarray(p.T) / side  # (3, N): row-wise numpy is the fast way
+    vox = np.floor(scaled)
+    offset = scaled - vox - 0.5  # position in the voxel relative to its centre, in sides
+    vox -= vox.min(axis=1, keepdims=True)
+    dims = vox.max(axis=1) + 1
+    keys = (vox[0] * dims[1] + vox[1]) * dims[2] + vox[2]  # exact integers in float64
+    # sort by voxel, then by distance to the voxel centre (squared, < 0.75 < 1): the first point
+    # of each voxel, its representative, is the one nearest the centre, so that neighbouring
+    # voxels' representatives are about one side apart and mostly link in step 2
+    order = np.argsort(keys + (offset * offset).sum(axis=0) / 1.5)
+    sk = keys[order]
+    starts = np.ones(n, dtype=bool)
+    np.not_equal(sk[1:], sk[:-1], out=starts[1:])
+    first = order[starts]
+    voxel_of = np.empty(n, dtype=np.int64)
+    voxel_of[order] = np.cumsum(starts) - 1
     # 2. representatives link their voxels
     pairs = cKDTree(p[first]).query_pairs(distance_m, output_type="ndarray")
-    graph = coo_matrix((np.ones(len(pairs), np.int8), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
-    n_parts, part_of_voxel = connected_components(graph, directed=False)
-    part = part_of_voxel[voxel_of].astype(np.int64)
+    roots = components(first.size, pairs[:, 0], pairs[:, 1])
+    uniq, part_of_voxel = np.unique(roots, return_inverse=True)
+    if uniq.size == 1:
+        return np.zeros(n, dtype=np.int64)
+    part = part_of_voxel.reshape(-1)[voxel_of]
     # 3. pairs through non-representative points
-    if n_parts > 1:
-        hidden = np.ones(n, dtype=bool)
-        hidden[first] = False
-        part = _merge_parts(p, part, n_parts, hidden, distance_m)
-    return np.unique(part, return_inverse=True)[1].reshape(-1)
+    hidden = np.ones(n, dtype=bool)
+    hidden[first] = False
+    merged = _merge_parts(p, part, uniq.size, hidden, distance_m)
+    return np.unique(merged, return_inverse=True)[1].reshape(-1)[part]
 
 
 @dataclass(frozen=True)
@@ -150,8 +181,10 @@ def euclidean_clusters(points_cam: np.ndarray, distance_m: float, min_points: in
         empty = np.zeros(0, dtype=np.int64)
         return Clusters(kept, empty, np.zeros(0), -1)
     sel = kept >= 0
-    lab, dist = kept[sel], np.linalg.norm(p[sel], axis=1)
-    ds = dist[np.lexsort((dist, lab))]
+    x, y, z = np.ascontiguousarray(p[sel].T)
+    lab, dist = kept[sel], np.sqrt(x * x + y * y + z * z)
+    # sort by (cluster, distance) with one float key: distances lie in [0, max + 1)
+    ds = dist[np.argsort(lab * (float(dist.max()) + 1.0) + dist)]
     sizes = np.bincount(lab, minlength=k)
     starts = np.cumsum(sizes) - sizes
     medians = 0.5 * (ds[starts + (sizes - 1) // 2] + ds[starts + sizes // 2])

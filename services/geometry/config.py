@@ -86,6 +86,8 @@ class GeometryConfig(BaseModel):
     def _ordered(self) -> GeometryConfig:
         if self.depth_max_m <= self.depth_min_m:
             raise ValueError("depth_max_m must exceed depth_min_m")
+        if self.remove_closing_kernel_cells % 2 == 0:
+            raise ValueError("remove_closing_kernel_cells must be odd (a centred kernel)")
         if not self.extent_small_m <= self.extent_medium_m <= self.extent_large_m:
             raise ValueError("EXTEND extents must satisfy small <= medium <= large")
         return self

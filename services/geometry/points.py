@@ -33,8 +33,14 @@ class ProjectedPoints:
     cols: np.ndarray  # (N,) int64 pixel column of each point
 
     def in_mask(self, mask: np.ndarray) -> np.ndarray:
-        """(M, 3) the points whose pixel is True in a (H, W) boolean mask."""
-        return self.points_cam[np.asarray(mask, dtype=bool)[self.rows, self.cols]]
+        """(M, 3) the points whose pixel is True in a (H, W) boolean mask (pixels outside the
+        mask's shape count as False, so a mask smaller than the intrinsics is safe)."""
+        m = np.asarray(mask, dtype=bool)
+        h, w = m.shape
+        ok = (self.rows < h) & (self.cols < w)
+        hit = np.zeros(self.rows.shape, dtype=bool)
+        hit[ok] = m[self.rows[ok], self.cols[ok]]
+        return self.points_cam[hit]
 
 
 def project_points(

@@ -40,6 +40,10 @@ from .config import GeometryConfig
 
 T = TypeVar("T")
 
+STAMP_EPS_S = 1e-9
+"""Slack on every stamp comparison, so that a sample exactly one tolerance away (0.15 - 0.10 in
+floating point) counts as within it whatever the rounding."""
+
 
 class StampedBuffer(Generic[T]):
     """Samples of one stream sorted by stamp, trimmed to ``buffer_s`` behind the newest."""
@@ -56,7 +60,7 @@ class StampedBuffer(Generic[T]):
 
     def push(self, stamp: float, item: T) -> str | None:
         """Insert a sample; returns a rejection reason, or None when it was stored."""
-        if self.newest is not None and stamp < self.newest - self.buffer_s:
+        if self.newest is not None and stamp < self.newest - self.buffer_s - STAMP_EPS_S:
             return f"stale_stamp:{self.name}"
         k = bisect.bisect_left(self.stamps, stamp)
         if k < len(self.stamps) and self.stamps[k] == stamp:
@@ -78,7 +82,7 @@ class StampedBuffer(Generic[T]):
         for idx in (k - 1, k):
             if 0 <= idx < len(self.stamps):
                 dt = abs(self.stamps[idx] - t)
-                if dt <= tolerance_s and (best is None or dt < abs(best[0] - t)):
+                if dt <= tolerance_s + STAMP_EPS_S and (best is None or dt < abs(best[0] - t)):
                     best = (self.stamps[idx], self.items[idx])
         return best
 
@@ -159,7 +163,7 @@ class FrameSync:
         """Queue a detection frame; it leaves through ``pop_due`` once due."""
         t = detections.stamp
         newest = self.newest_detections
-        if newest is not None and t < newest - self.config.buffer_s:
+        if newest is not None and t < newest - self.config.buffer_s - STAMP_EPS_S:
             return self._count("stale_stamp:detections")
         self.newest_detections = t if newest is None else max(newest, t)
         bisect.insort(self.pending, (t, self._seq, detections))  # (t, seq) is unique
@@ -184,9 +188,12 @@ class FrameSync:
         before, after = self.poses.bracket(t)
         if after is not None and after[0] == t:
             return "settled"
-        if before is not None and after is not None:
-            if after[0] - before[0] <= self.config.pose_max_gap_s:
-                return "settled"
+        if (
+            before is not None
+            and after is not None
+            and after[0] - before[0] <= self.config.pose_max_gap_s
+        ):
+            return "settled"
         newest = self.poses.newest
         if newest is None or newest < t:
             return "pending"
@@ -200,7 +207,7 @@ class FrameSync:
         tol = self.config.sync_tolerance_s
         if buf.nearest(t, tol) is not None:
             return True
-        return buf.newest is not None and buf.newest > t + tol
+        return buf.newest is not None and buf.newest > t + tol + STAMP_EPS_S
 
     def _newest_any(self) -> float:
         stamps = [self.lidar.newest, self.depth.newest, self.poses.newest, self.newest_detections]
@@ -227,7 +234,7 @@ class FrameSync:
         while self.pending:
             t, _, det = self.pending[0]
             status = self.pose_status(t)
-            expired = newest_any > t + self.config.sync_timeout_s
+            expired = newest_any > t + self.config.sync_timeout_s + STAMP_EPS_S
             needs_sensors = bool(det.detections)
             ready = status == "settled" and (
                 not needs_sensors

@@ -33,6 +33,7 @@ class GroundingNode(Service):
         self.on(keys.rgb, RgbImage, self.on_image, latest_only=True)
 
     async def on_image(self, image: RgbImage) -> None:
+        self.check_order("rgb", image.stamp)
         self.last_stamp = image.stamp
         active = self.core.active(image.stamp)
         found = []

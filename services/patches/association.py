@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
+
 from navpatch.shared.grid import Region
 
 from .config import TOLERANCE, PatchConfig

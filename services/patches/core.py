@@ -42,6 +42,7 @@ from .evidence import Sample
 from .strategies import Intake, IntakeKind, PatchState, Track, make_strategy
 
 MAP_FRAME = "map"
+ACCEPTED = IntakeKind.ACCEPTED
 SNAPSHOT_VERSION = 1
 
 
@@ -120,38 +121,37 @@ class PatchCore:
         stamp = float(obs_set.stamp)
         _check_order(stamp, self._newest_update, "observation set")
         self._newest_update = stamp
+        # expire
         events = self._expire(stamp)
-
-        intakes = [self.strategy.intake(obs) for obs in obs_set.observations]
+        # intake
+        observations = obs_set.observations
+        intakes = [self.strategy.intake(obs) for obs in observations]
+        usable = [i for i, it in enumerate(intakes) if it.kind is not IntakeKind.IGNORED]
+        self.counters.observations_ignored += len(observations) - len(usable)
+        # associate
         queries = [
-            Query(obs.category, intake.region, intake.kind is IntakeKind.ACCEPTED)
-            for obs, intake in zip(obs_set.observations, intakes, strict=True)
-            if intake.kind is not IntakeKind.IGNORED
+            Query(observations[i].category, intakes[i].region, intakes[i].kind is ACCEPTED)
+            for i in usable
         ]
-        indices = [i for i, it in enumerate(intakes) if it.kind is not IntakeKind.IGNORED]
         references = [
             Reference(t.instance_id, t.category, t.reference_region) for t in self.tracks.values()
         ]
         matches = associate(queries, references, self.config)
-
-        matched: dict[int, int] = {indices[q]: m.instance_id for q, m in matches.items()}
-        for i, (obs, intake) in enumerate(zip(obs_set.observations, intakes, strict=True)):
-            if intake.kind is IntakeKind.IGNORED:
-                self.counters.observations_ignored += 1
-            elif intake.kind is IntakeKind.QUALITY_REJECTED:
+        matched = {usable[q]: m.instance_id for q, m in matches.items()}
+        # update
+        for i in usable:
+            obs, intake = observations[i], intakes[i]
+            if intake.kind is not ACCEPTED:
                 if i in matched:
                     self.counters.quality_rejected_associated += 1
                 else:
                     self.counters.quality_rejected_unmatched += 1
-            else:
-                if i in matched:
-                    track = self.tracks[matched[i]]
-                else:
-                    track = self._new_track(obs, intake, stamp)
-                event = self._valid_update(track, obs, intake, stamp)
-                if event is not None:
-                    events.append(event)
-        return events, self.patch_set(stamp)
+                continue
+            track = self.tracks[matched[i]] if i in matched else self._new_track(obs, intake, stamp)
+            event = self._valid_update(track, obs, intake, stamp)
+            if event is not None:
+                events.append(event)
+        return events, self.patch_set(stamp, obs_set.image_seq)
 
     def tick(self, stamp: float) -> list[PatchEvent]:
         """Expire on time alone: REVOKE every patch whose lifetime ran out by ``stamp``."""
@@ -166,13 +166,17 @@ class PatchCore:
         """The committed patches, by instance id."""
         return [_patch_msg(t) for _, t in sorted(self.tracks.items()) if t.patch is not None]
 
-    def patch_set(self, stamp: float) -> PatchSet:
-        """The active patch set at ``stamp``; each call takes the next sequence number."""
+    def patch_set(self, stamp: float, image_seq: int = -1) -> PatchSet:
+        """The active patch set at ``stamp``; each call takes the next sequence number.
+
+        ``image_seq`` names the frame whose observations led to it (-1: a clock-only update).
+        """
         msg = PatchSet(
             stamp=stamp,
             frame_id=MAP_FRAME,
             seq=self._seq,
             strategy=self.strategy.name,
+            image_seq=image_seq,
             patches=self.active_patches(),
         )
         self._seq += 1

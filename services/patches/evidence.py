@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
 from navpatch.shared.grid import Region
 from navpatch.shared.messages import RegionMsg
 

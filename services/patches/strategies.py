@@ -132,19 +132,16 @@ class Track:
         )  # fmt: skip
 
 
+_LABELS = (("action", Action), ("mode", ExtendMode), ("extent", ExtentLevel))
+
+
 def _labels_to_data(x: Track | PatchState) -> dict[str, str | None]:
-    """Action, mode and extent as their string values."""
-    return {
-        "action": x.action.value,
-        "mode": None if x.mode is None else x.mode.value,
-        "extent": None if x.extent is None else x.extent.value,
-    }
+    """Action, mode and extent as their string values (None stays None)."""
+    return {k: None if getattr(x, k) is None else getattr(x, k).value for k, _ in _LABELS}
 
 
 def _labels_from_data(d: dict[str, Any]) -> tuple[Action, ExtendMode | None, ExtentLevel | None]:
-    mode = None if d["mode"] is None else ExtendMode(d["mode"])
-    extent = None if d["extent"] is None else ExtentLevel(d["extent"])
-    return Action(d["action"]), mode, extent
+    return tuple(None if d[k] is None else enum(d[k]) for k, enum in _LABELS)
 
 
 @dataclass(frozen=True)
@@ -236,7 +233,11 @@ class _FrameWiseMaintenance(UpdateStrategy, ABC):
 
 
 class _TemporalMaintenance(UpdateStrategy, ABC):
-    """Evidence accumulation, hold and replace (paper: cross frame patch maintenance)."""
+    """Evidence accumulation, hold and replace (paper: cross frame patch maintenance).
+
+    A hold does not clear a pending replacement window (ours): its samples leave only by
+    sliding out, so different regions seen within one window length still add up.
+    """
 
     def _confirm(
         self, window: EvidenceWindow, sample: Sample

@@ -108,9 +108,7 @@ def test_cell_support_cell_exactly_at_ratio_is_kept():
 
 def test_disjoint_regions_can_confirm_nothing():
     # Three disjoint regions at q 0.45: E = 1.35, threshold 0.675, every cell has 0.45.
-    window = EvidenceWindow(
-        tuple(Sample(0.2 * k, box(10 * k, 0, 2, 2), 0.45) for k in range(3))
-    )
+    window = EvidenceWindow(tuple(Sample(0.2 * k, box(10 * k, 0, 2, 2), 0.45) for k in range(3)))
     assert supported_region(window, 0.5).is_empty
 
 
