@@ -56,12 +56,13 @@ class Camera:
 
     @cached_property
     def intrinsics(self) -> Intrinsics:
-        """Pixel centres at integer coordinates, the optical axis through the image centre."""
+        """Pixel (c, r) spans u in [c, c+1), v in [r, r+1) (the geometry stage's convention); the
+        optical axis passes through the image centre."""
         return Intrinsics(
             fx=(self.width / 2) / math.tan(math.radians(self.hfov_deg) / 2),
             fy=(self.height / 2) / math.tan(math.radians(self.vfov_deg) / 2),
-            cx=(self.width - 1) / 2,
-            cy=(self.height - 1) / 2,
+            cx=self.width / 2,
+            cy=self.height / 2,
             width=self.width,
             height=self.height,
         )
@@ -80,8 +81,8 @@ class Camera:
         parameter is its z-depth."""
         k = self.intrinsics
         v, u = np.mgrid[0 : self.height, 0 : self.width].astype(np.float64)
-        x = (u - k.cx) / k.fx
-        y = (v - k.cy) / k.fy
+        x = (u + 0.5 - k.cx) / k.fx  # through the pixel centre
+        y = (v + 0.5 - k.cy) / k.fy
         return np.stack([x, y, np.ones_like(x)]).reshape(3, -1).astype(np.float32)
 
     @cached_property

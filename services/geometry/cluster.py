@@ -77,16 +77,19 @@ def _merge_parts(
     has_hidden = np.zeros(n_parts, dtype=bool)
     has_hidden[part[hidden]] = True
     small = has_hidden & (sizes <= _SMALL_PART_POINTS)
+    pts_t = np.ascontiguousarray(points.T)
     edges_i: list[np.ndarray] = []
     edges_j: list[np.ndarray] = []
     if small.any():
         src = np.flatnonzero(small[part])
-        near = cKDTree(points[src]).sparse_distance_matrix(
-            cKDTree(points), distance_m, output_type="ndarray"
+        src_t = pts_t[:, src]
+        lo, hi = src_t.min(axis=1) - distance_m, src_t.max(axis=1) + distance_m
+        dst = np.flatnonzero(_box_filter(pts_t, lo, hi))
+        near = cKDTree(src_t.T).sparse_distance_matrix(
+            cKDTree(points[dst]), distance_m, output_type="ndarray"
         )
         edges_i.append(part[src[near["i"]]])
-        edges_j.append(part[near["j"]])
-    pts_t = np.ascontiguousarray(points.T)
+        edges_j.append(part[dst[near["j"]]])
     for a in np.flatnonzero(has_hidden & ~small):
         own = part == a
         own_t = pts_t[:, own]
@@ -94,8 +97,14 @@ def _merge_parts(
         others = np.flatnonzero(~own & _box_filter(pts_t, lo, hi))
         if others.size == 0:
             continue
-        near = cKDTree(own_t.T).sparse_distance_matrix(
-            cKDTree(points[others]), distance_m, output_type="ndarray"
+        # only the part's points near the others can pair with them
+        oth_t = pts_t[:, others]
+        lo, hi = oth_t.min(axis=1) - distance_m, oth_t.max(axis=1) + distance_m
+        mine = np.flatnonzero(own & _box_filter(pts_t, lo, hi))
+        if mine.size == 0:
+            continue
+        near = cKDTree(points[mine]).sparse_distance_matrix(
+            cKDTree(oth_t.T), distance_m, output_type="ndarray"
         )
         edges_i.append(np.full(near.size, a, dtype=np.int64))
         edges_j.append(part[others[near["j"]]])
@@ -115,17 +124,20 @@ def connected_clusters(points: np.ndarray, distance_m: float) -> np.ndarray:
     scaled = np.ascontiguousarray(p.T) / side  # (3, N): row-wise numpy is the fast way
     vox = np.floor(scaled)
     offset = scaled - vox - 0.5  # position in the voxel relative to its centre, in sides
-    vox -= vox.min(axis=1, keepdims=True)
-    dims = vox.max(axis=1) + 1
-    keys = (vox[0] * dims[1] + vox[1]) * dims[2] + vox[2]  # exact integers in float64
-    # sort by voxel, then by distance to the voxel centre (squared, < 0.75 < 1): the first point
-    # of each voxel, its representative, is the one nearest the centre, so that neighbouring
-    # voxels' representatives are about one side apart and mostly link in step 2
+    ivox = vox.astype(np.int64)
+    ivox -= ivox.min(axis=1, keepdims=True)
+    dims = ivox.max(axis=1) + 1
+    keys = (ivox[0] * dims[1] + ivox[1]) * dims[2] + ivox[2]
+    # sort by voxel, then by squared distance to the voxel centre (< 0.75, scaled below 0.5):
+    # the first point of a voxel, its representative, is the one nearest the centre, so that
+    # neighbouring voxels' representatives are about one side apart and mostly link in step 2.
+    # Runs are cut where the exact integer key changes, so even a rounded float key (huge
+    # extents) only splits a voxel into several runs, each still connected inside.
     order = np.argsort(keys + (offset * offset).sum(axis=0) / 1.5)
     sk = keys[order]
     starts = np.ones(n, dtype=bool)
     np.not_equal(sk[1:], sk[:-1], out=starts[1:])
-    first = order[starts]
+    first = order[starts]  # one representative per run
     voxel_of = np.empty(n, dtype=np.int64)
     voxel_of[order] = np.cumsum(starts) - 1
     # 2. representatives link their voxels

@@ -31,7 +31,7 @@ from navpatch.shared.schemas import Action, Modality, Transform
 
 from .cluster import euclidean_clusters
 from .config import GeometryConfig
-from .points import ProjectedPoints, depth_candidates, project_points, transform_points
+from .points import ProjectedPoints, depth_candidates, project_lidar, transform_points
 from .quality import admit, border_counts, modality_quality
 from .regions import add_region, extend_region, ground_xy, remove_region
 from .sync import FrameSync, SyncedFrame
@@ -201,10 +201,12 @@ def observe(
 
     projected = None
     if lidar is not None and detections.detections:
-        cam = transform_points(lidar.points, T_cam_base @ lidar.extrinsic.matrix())
-        projected = project_points(cam, detections.intrinsics, config.projection_min_z_m)
+        T_cam_lidar = T_cam_base @ lidar.extrinsic.matrix()
+        projected = project_lidar(
+            lidar.points, T_cam_lidar, detections.intrinsics, config.projection_min_z_m
+        )
     T_cam_depth = None
-    if depth is not None:
+    if depth is not None and detections.detections:
         if depth.depth_m.shape != (detections.image_height, detections.image_width):
             counters["depth_size_mismatch"] += 1
             depth = None
@@ -215,7 +217,7 @@ def observe(
         robot_xy=robot_xy,
         robot_yaw=pose_map_base.yaw,
         lidar=projected,
-        depth=depth,
+        depth=depth if T_cam_depth is not None else None,
         T_cam_depth=T_cam_depth,
     )
     observations = [
@@ -233,7 +235,7 @@ def observe(
 class GeometryCore:
     """Synchronisation plus ``observe``: push messages, get finished ``ObservationSet``s back.
 
-    ``rejected`` counts what was refused or dropped (``stale_stamp:<stream>``, ``no_pose``,
+    ``rejected`` counts what was refused or dropped (``stale_stamp_<stream>``, ``no_pose``,
     ``depth_size_mismatch``, ``extend_without_mode``); ``counts`` counts processed frames
     (``frames``, ``expired_frames``, ``frames_without_lidar``, ``frames_without_depth``,
     ``instances``, ``admitted``) for the node's heartbeat.
@@ -246,15 +248,19 @@ class GeometryCore:
         self.counts: Counter[str] = Counter()
 
     def push_lidar(self, scan: LidarScan) -> list[ObservationSet]:
+        """Take a LiDAR scan; return the observation sets of the frames it completed."""
         return self._drain() if self.sync.push_lidar(scan) else []
 
     def push_depth(self, depth: DepthImage) -> list[ObservationSet]:
+        """Take a depth image; return the observation sets of the frames it completed."""
         return self._drain() if self.sync.push_depth(depth) else []
 
     def push_pose(self, pose: Pose) -> list[ObservationSet]:
+        """Take a robot pose; return the observation sets of the frames it completed."""
         return self._drain() if self.sync.push_pose(pose) else []
 
     def push_detections(self, detections: Detections) -> list[ObservationSet]:
+        """Take a detection frame; return the observation sets of the frames it completed."""
         return self._drain() if self.sync.push_detections(detections) else []
 
     def flush(self) -> list[ObservationSet]:

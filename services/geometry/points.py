@@ -1,6 +1,6 @@
 """3D support of an instance: the LiDAR and depth points that fall inside its mask (SPEC: points).
 
-Both functions return candidate points in the camera optical frame (z forward, x right, y down),
+Candidates are returned in the camera optical frame (z forward, x right, y down),
 where clustering measures distances to the camera. Pixel convention: a point projects to
 ``u = fx*x/z + cx``, ``v = fy*y/z + cy`` and lands in column ``floor(u)``, row ``floor(v)``; a
 depth pixel is back-projected through its centre ``(col + 0.5, row + 0.5)``, so projection and
@@ -43,21 +43,40 @@ class ProjectedPoints:
         return self.points_cam[hit]
 
 
+def _transform_rows(points: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """(3, N) transformed coordinates, one row per axis: numpy is fastest on contiguous rows."""
+    m = np.asarray(matrix, dtype=np.float64)
+    p = np.asarray(points).reshape(-1, 3)
+    return m[:3, :3] @ p.T.astype(np.float64) + m[:3, 3:4]
+
+
+def _project_rows(xyz: np.ndarray, k: Intrinsics, min_z_m: float) -> ProjectedPoints:
+    """Project (3, N) camera-frame coordinates; keep z > min_z_m and pixels inside the image."""
+    x, y, z = xyz
+    iz = np.where(z > min_z_m, 1.0 / np.maximum(z, min_z_m), np.nan)  # NaN fails every test
+    u = k.fx * x * iz + k.cx
+    v = k.fy * y * iz + k.cy
+    idx = np.flatnonzero((u >= 0) & (u < k.width) & (v >= 0) & (v < k.height))
+    # u, v >= 0 here, so truncation is floor
+    return ProjectedPoints(xyz[:, idx].T, v[idx].astype(np.int64), u[idx].astype(np.int64))
+
+
 def project_points(
     points_cam: np.ndarray, intrinsics: Intrinsics, min_z_m: float = 0.01
 ) -> ProjectedPoints:
     """Project camera-frame points; keep those with ``z > min_z_m`` that land inside the image."""
-    p = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
-    p = p[p[:, 2] > min_z_m]
-    k = intrinsics
-    u = k.fx * p[:, 0] / p[:, 2] + k.cx
-    v = k.fy * p[:, 1] / p[:, 2] + k.cy
-    inside = (u >= 0) & (u < k.width) & (v >= 0) & (v < k.height)
-    return ProjectedPoints(
-        points_cam=p[inside],
-        rows=np.floor(v[inside]).astype(np.int64),
-        cols=np.floor(u[inside]).astype(np.int64),
-    )
+    xyz = np.ascontiguousarray(np.asarray(points_cam, dtype=np.float64).reshape(-1, 3).T)
+    return _project_rows(xyz, intrinsics, min_z_m)
+
+
+def project_lidar(
+    points_lidar: np.ndarray,
+    T_cam_from_lidar: np.ndarray,
+    intrinsics: Intrinsics,
+    min_z_m: float = 0.01,
+) -> ProjectedPoints:
+    """A LiDAR scan moved into the camera frame and projected; done once per frame."""
+    return _project_rows(_transform_rows(points_lidar, T_cam_from_lidar), intrinsics, min_z_m)
 
 
 def lidar_candidates(
@@ -69,11 +88,10 @@ def lidar_candidates(
 ) -> np.ndarray:
     """(M, 3) camera-frame LiDAR points that project into True pixels of ``mask``.
 
-    A frame with several masks should call ``project_points`` once and ``in_mask`` per mask;
+    A frame with several masks should call ``project_lidar`` once and ``in_mask`` per mask;
     this function is that recipe for a single mask.
     """
-    cam = transform_points(points_lidar, T_cam_from_lidar)
-    return project_points(cam, intrinsics, min_z_m).in_mask(mask)
+    return project_lidar(points_lidar, T_cam_from_lidar, intrinsics, min_z_m).in_mask(mask)
 
 
 def regular_stride(n: int, max_points: int) -> np.ndarray:
@@ -101,13 +119,15 @@ def depth_candidates(
     Valid: finite, positive and within ``[min_m, max_m]`` (0, NaN and inf mark invalid pixels).
     More than ``max_points`` valid pixels are thinned by ``regular_stride`` in row-major order.
     """
-    rows, cols = np.nonzero(np.asarray(mask, dtype=bool))
-    z = np.asarray(depth)[rows, cols].astype(np.float64)
+    d = np.asarray(depth)
+    idx = np.flatnonzero(np.asarray(mask, dtype=bool).ravel())  # row-major pixel indices
+    z = d.ravel()[idx].astype(np.float64)
     with np.errstate(invalid="ignore"):
         valid = np.isfinite(z) & (z > 0) & (z >= min_m) & (z <= max_m)
-    rows, cols, z = rows[valid], cols[valid], z[valid]
+    idx, z = idx[valid], z[valid]
     keep = regular_stride(z.size, max_points)
-    rows, cols, z = rows[keep], cols[keep], z[keep]
+    idx, z = idx[keep], z[keep]
+    rows, cols = np.divmod(idx, d.shape[1])
     k = intrinsics
     x = (cols + 0.5 - k.cx) * z / k.fx
     y = (rows + 0.5 - k.cy) * z / k.fy

@@ -20,7 +20,7 @@ same result whatever the arrival interleaving of streams that share the image st
 
 Frames leave in stamp order (ours): a frame that is not yet due holds the later ones back, for at
 most ``sync_timeout_s`` of sensor time. A stamp older than its stream's newest by more than
-``buffer_s`` is rejected (``stale_stamp:<stream>``); slightly late samples are inserted in order.
+``buffer_s`` is rejected (``stale_stamp_<stream>``); slightly late samples are inserted in order.
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ class StampedBuffer(Generic[T]):
     def push(self, stamp: float, item: T) -> str | None:
         """Insert a sample; returns a rejection reason, or None when it was stored."""
         if self.newest is not None and stamp < self.newest - self.buffer_s - STAMP_EPS_S:
-            return f"stale_stamp:{self.name}"
+            return f"stale_stamp_{self.name}"
         k = bisect.bisect_left(self.stamps, stamp)
         if k < len(self.stamps) and self.stamps[k] == stamp:
             self.items[k] = item  # a repeated stamp replaces the earlier sample
@@ -146,17 +146,21 @@ class FrameSync:
     # input ------------------------------------------------------------------------------------
 
     def _count(self, reason: str | None) -> bool:
+        """Count a rejection reason; True when the message was accepted."""
         if reason is not None:
             self.rejected[reason] += 1
         return reason is None
 
     def push_lidar(self, scan: LidarScan) -> bool:
+        """Buffer a LiDAR scan; False (and counted) when its stamp is stale."""
         return self._count(self.lidar.push(scan.stamp, scan))
 
     def push_depth(self, depth: DepthImage) -> bool:
+        """Buffer a depth image; False (and counted) when its stamp is stale."""
         return self._count(self.depth.push(depth.stamp, depth))
 
     def push_pose(self, pose: Pose) -> bool:
+        """Buffer a base_link pose in the map; False (and counted) when its stamp is stale."""
         return self._count(self.poses.push(pose.stamp, pose.pose))
 
     def push_detections(self, detections: Detections) -> bool:
@@ -164,7 +168,7 @@ class FrameSync:
         t = detections.stamp
         newest = self.newest_detections
         if newest is not None and t < newest - self.config.buffer_s - STAMP_EPS_S:
-            return self._count("stale_stamp:detections")
+            return self._count("stale_stamp_detections")
         self.newest_detections = t if newest is None else max(newest, t)
         bisect.insort(self.pending, (t, self._seq, detections))  # (t, seq) is unique
         self._seq += 1

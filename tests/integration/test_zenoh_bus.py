@@ -14,7 +14,9 @@ def test_thousand_messages_arrive_in_order_between_two_sessions():
     port = free_port()
 
     async def go():
-        router = ZenohBus(ZenohSettings(mode="router", connect=[], listen=[f"tcp/127.0.0.1:{port}"]))
+        router = ZenohBus(
+            ZenohSettings(mode="router", connect=[], listen=[f"tcp/127.0.0.1:{port}"])
+        )
         client = ZenohBus(ZenohSettings(mode="client", connect=[f"tcp/127.0.0.1:{port}"]))
         got = []
         done = asyncio.Event()

@@ -4,7 +4,7 @@ import asyncio
 
 import pytest
 
-from navpatch.shared.bus import InprocBus, Inbox, key_matches
+from navpatch.shared.bus import Inbox, InprocBus, key_matches
 
 
 def test_inbox_drops_oldest_and_counts():

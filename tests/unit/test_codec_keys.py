@@ -7,7 +7,7 @@ import pytest
 from navpatch.shared.codec import MessageError, decode, encode
 from navpatch.shared.grid import GridSpec
 from navpatch.shared.keys import Keys
-from navpatch.shared.messages import Costmap, LidarScan, Mask, Pose
+from navpatch.shared.messages import Costmap, LidarScan, Mask
 from navpatch.shared.schemas import Transform
 
 

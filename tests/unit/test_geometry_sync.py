@@ -196,10 +196,10 @@ def test_stale_stamps_are_rejected_late_ones_inserted():
     assert s.push_lidar(lidar(9.0))  # 1 s late: within the 2 s buffer, inserted in order
     assert s.lidar.stamps == [9.0, 10.0]
     assert not s.push_lidar(lidar(7.9))  # 2.1 s older than the newest
-    assert s.rejected["stale_stamp:lidar"] == 1
+    assert s.rejected["stale_stamp_lidar"] == 1
     assert s.push_detections(dets(5.0))
     assert not s.push_detections(dets(2.9))
-    assert s.rejected["stale_stamp:detections"] == 1
+    assert s.rejected["stale_stamp_detections"] == 1
 
 
 def test_buffer_is_trimmed_to_buffer_s():

@@ -180,7 +180,7 @@ def test_depth_sees_the_cable_and_back_projects_onto_it(scenario):
     z = frame.depth.depth_m[v, u].astype(float)
     assert (z > 0.5).all() and (z < 6.0).all()
     k = frame.depth.intrinsics
-    cam = np.stack([(u - k.cx) / k.fx * z, (v - k.cy) / k.fy * z, z, np.ones_like(z)])
+    cam = np.stack([(u + 0.5 - k.cx) / k.fx * z, (v + 0.5 - k.cy) / k.fy * z, z, np.ones_like(z)])
     in_map = frame.pose.pose.matrix() @ frame.depth.extrinsic.matrix() @ cam
     assert in_map[2].min() > -1e-3 and in_map[2].max() < 0.021  # on the 2 cm cable
     centre = np.asarray(scenario.world.object(CABLE_ID).shape.center[:2])

@@ -1,0 +1,243 @@
+"""``navpatch bench latency``: detection-to-commit latency, per-stage compute, fusion time.
+
+The frame is the synthetic scenario's frame 30 re-cast with enough LiDAR rays for a 20k-point
+scan, a 424x240 aligned depth image, and four detected instances (cone, curtain, cable, box).
+A trial sends that frame every 0.25 s of sensor time until each of the four instances has
+committed; the next trial starts 30 s of sensor time later, so the previous patches have been
+revoked and the instances commit afresh. A sample is the time from putting the ``Detections``
+message to receiving a ``COMMIT`` event it caused, through the geometry and patch services:
+
+* ``zenoh``: both services as separate processes, a router in this process, all on loopback;
+* ``inproc``: the same nodes on the in-process bus (codec included, no transport).
+
+Writes ``DIR/latency.json`` and the effective configuration beside it as ``DIR/config.json``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import platform
+import time
+from importlib.metadata import version
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from navpatch.nodes import build_node
+from navpatch.settings import effective_config, load_settings
+from navpatch.shared.bus import Bus, InprocBus
+from navpatch.shared.codec import decode, encode
+from navpatch.shared.grid import GridSpec, Region
+from navpatch.shared.keys import Keys
+from navpatch.shared.messages import PatchEvent, PatchSet
+from navpatch.shared.schemas import PatchEventKind
+
+FRAME_INDEX = 30
+LIDAR_POINTS = 20_000
+TRIAL_PERIOD_S = 30.0
+FRAME_SPACING_S = 0.25
+
+
+def bench_frame():
+    """(pose, lidar, depth, detections) of the benchmark frame."""
+    from navpatch.services.grounding.config import GroundingConfig
+    from navpatch.services.grounding.core import GroundingCore
+    from navpatch.services.grounding.scripted import ScriptedGroundingBackend
+    from navpatch.shared.messages import Proposal
+    from navpatch.synthetic import SyntheticScenario
+
+    scenario = SyntheticScenario(seed=0, lidar_rays=30_000)
+    frame = scenario.frame(FRAME_INDEX)
+    pts = frame.lidar.points
+    if len(pts) < LIDAR_POINTS:
+        raise RuntimeError(f"benchmark scan has only {len(pts)} points")
+    keep = np.linspace(0, len(pts) - 1, LIDAR_POINTS).astype(int)  # even thinning of the sweep
+    lidar = frame.lidar.model_copy(update={"points": pts[keep]})
+    proposals = [
+        Proposal(category=a["category"], phrase=a["phrase"], action=a["action"],
+                 confidence=0.9, mode=a.get("mode"), extent=a.get("extent"))
+        for a in scenario.vlm_script()["answers"][0]["proposals"]
+    ]  # fmt: skip
+    backend = ScriptedGroundingBackend.from_synthetic(seed=0)
+    found = backend.detect(frame.rgb, proposals)
+    dets = GroundingCore(GroundingConfig()).build(frame.rgb, None, found)
+    if len(dets.detections) != 4:
+        raise RuntimeError(f"benchmark frame has {len(dets.detections)} detections, not 4")
+    return frame.pose, lidar, frame.depth, dets
+
+
+def _stamped(msg, stamp: float, **extra):
+    return msg.model_copy(update={"stamp": stamp, **extra})
+
+
+async def _measure(bus: Bus, keys: Keys, frame, trials: int, settle) -> list[float]:
+    pose, lidar, depth, dets = frame
+    pubs = {k: bus.publisher(k, reliable=True) for k in (keys.pose, keys.lidar, keys.depth)}
+    det_pub = bus.publisher(keys.detections, reliable=True)
+    commits: list[tuple[float, float]] = []  # (event stamp, receive time)
+    done: dict[int, asyncio.Event] = {}
+
+    def on_event(key: str, payload: bytes) -> None:
+        ev = decode(payload, PatchEvent)
+        if ev.kind is PatchEventKind.COMMIT:
+            commits.append((ev.stamp, time.perf_counter()))
+
+    def on_set(key: str, payload: bytes) -> None:
+        ps = decode(payload, PatchSet)
+        if ps.image_seq in done:
+            done[ps.image_seq].set()
+
+    bus.subscribe(keys.patch_events, on_event, capacity=10_000)
+    bus.subscribe(keys.patch_set, on_set, capacity=10_000)
+    await settle()
+    samples: list[float] = []
+    seq = 0
+    for trial in range(trials):
+        committed = 0
+        for j in range(8):
+            stamp = trial * TRIAL_PERIOD_S + j * FRAME_SPACING_S
+            for key, msg in ((keys.pose, pose), (keys.lidar, lidar), (keys.depth, depth)):
+                pubs[key].put(encode(_stamped(msg, stamp)))
+            payload = encode(_stamped(dets, stamp, image_seq=seq))
+            done[seq] = asyncio.Event()
+            await asyncio.sleep(0)  # let the sensors go first on the in-process bus
+            if isinstance(bus, InprocBus):
+                await bus.drain()
+            t0 = time.perf_counter()
+            det_pub.put(payload)
+            if isinstance(bus, InprocBus):
+                await bus.drain()
+            await asyncio.wait_for(done[seq].wait(), 10)
+            seq += 1
+            hits = [t - t0 for s, t in commits if abs(s - stamp) < 1e-6]
+            samples += hits
+            committed += len(hits)
+            if committed >= 4:
+                break
+    return [s * 1e3 for s in samples]
+
+
+def _stats(ms: list[float]) -> dict[str, float]:
+    a = np.asarray(ms)
+    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)), "n": len(a)}
+
+
+async def _inproc(settings, frame, trials: int) -> list[float]:
+    bus = InprocBus()
+    keys = Keys(settings.robot_id)
+    nodes = [build_node(n, bus, settings) for n in ("geometry", "patches")]
+    for node in nodes:
+        await node.start()
+    try:
+        return await _measure(bus, keys, frame, trials, bus.drain)
+    finally:
+        await bus.close()
+
+
+async def _zenoh(settings, frame, trials: int, out: Path) -> list[float]:
+    from navpatch.launcher import Launcher
+    from navpatch.shared.zenoh_bus import ZenohBus
+
+    with Launcher(services=("geometry", "patches"), log_dir=out / "logs") as up:
+        await asyncio.to_thread(up.wait_ready, 60.0)
+        bus = ZenohBus(up.client_settings())
+        try:
+            return await _measure(
+                bus, Keys(settings.robot_id), frame, trials, lambda: asyncio.sleep(0.5)
+            )
+        finally:
+            await bus.close()
+
+
+def _median_ms(fn, n: int) -> float:
+    times = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t0) * 1e3)
+    return float(np.median(times))
+
+
+def stage_compute(settings, frame, n: int = 30) -> dict[str, dict[str, float]]:
+    """Median compute of each stage's core on the benchmark frame."""
+    from navpatch.services.geometry.core import observe
+    from navpatch.services.patches.core import PatchCore
+
+    pose, lidar, depth, dets = frame
+    obs = observe(dets, lidar, depth, pose.pose, settings.geometry)
+    core = PatchCore(settings.patches)
+    stamps = iter(np.arange(0, 1e6, FRAME_SPACING_S))
+
+    def patches_update():
+        core.update(obs.model_copy(update={"stamp": float(next(stamps))}))
+
+    return {
+        "geometry": {"median": _median_ms(
+            lambda: observe(dets, lidar, depth, pose.pose, settings.geometry), n)},
+        "patches": {"median": _median_ms(patches_update, n)},
+        "codec_lidar_20k": {"median": _median_ms(lambda: decode(encode(lidar), type(lidar)), n)},
+        "codec_detections": {"median": _median_ms(lambda: decode(encode(dets), type(dets)), n)},
+    }  # fmt: skip
+
+
+def fusion_time(size: int, n_patches: int = 100, n: int = 30) -> dict[str, float]:
+    """Median compose time of a size x size grid with ``n_patches`` active patches."""
+    from navpatch.services.fusion.config import FusionConfig
+    from navpatch.services.fusion.core import FusionCore
+    from navpatch.services.fusion.static_map import StaticMap
+
+    rng = np.random.default_rng(0)
+    grid = GridSpec("map", 0.05, 0.0, 0.0, size, size)
+    costs = np.zeros(grid.shape, np.uint8)
+    costs[:, :2] = costs[:, -2:] = costs[:2] = costs[-2:] = 254  # walls
+    core = FusionCore(FusionConfig(), StaticMap(grid, costs))
+    patches = []
+    for k in range(n_patches):
+        c = rng.integers(20, size - 20, 2)
+        half = rng.integers(5, 10, 2)  # 100..400 cells
+        ii, jj = np.mgrid[c[0] - half[0] : c[0] + half[0], c[1] - half[1] : c[1] + half[1]]
+        cells = np.stack([ii.ravel(), jj.ravel()], 1)
+        patches.append((("ADD", "REMOVE", "EXTEND")[k % 3], Region.from_cells(cells, 0.05)))
+    core.set_patches(patches)
+    ang = rng.uniform(0, 2 * np.pi, 20_000)
+    rad = rng.uniform(1, 8, 20_000)
+    centre = size * 0.025
+    pts = np.stack([centre + rad * np.cos(ang), centre + rad * np.sin(ang), 0.3 + 0 * ang], 1)
+    core.update_lidar(pts, np.array([centre, centre]), 0.0)
+    return {"median": _median_ms(lambda: core.compose(0.1), n), "patches": n_patches}
+
+
+def machine() -> dict[str, Any]:
+    pkgs = ("numpy", "scipy", "eclipse-zenoh", "opencv-python-headless", "msgpack", "pydantic")
+    return {
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "packages": {p: version(p) for p in pkgs},
+    }
+
+
+def run_latency_bench(out: Path, trials: int = 200) -> dict[str, Any]:
+    out.mkdir(parents=True, exist_ok=True)
+    settings = load_settings()
+    frame = bench_frame()
+    result = {
+        "detection_to_commit_ms": {
+            "inproc": _stats(asyncio.run(_inproc(settings, frame, trials))),
+            "zenoh": _stats(asyncio.run(_zenoh(settings, frame, trials, out))),
+        },
+        "stage_ms": stage_compute(settings, frame),
+        "fusion_ms": {"grid_400": fusion_time(400), "grid_2000": fusion_time(2000)},
+        "frame": {
+            "lidar_points": len(frame[1].points),
+            "depth": list(frame[2].depth_m.shape),
+            "instances": len(frame[3].detections),
+        },  # fmt: skip
+        "machine": machine(),
+    }
+    (out / "latency.json").write_text(json.dumps(result, indent=2))
+    (out / "config.json").write_text(effective_config(settings))
+    return result
