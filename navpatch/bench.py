@@ -57,10 +57,16 @@ def bench_frame():
     keep = np.linspace(0, len(pts) - 1, LIDAR_POINTS).astype(int)  # even thinning of the sweep
     lidar = frame.lidar.model_copy(update={"points": pts[keep]})
     proposals = [
-        Proposal(category=a["category"], phrase=a["phrase"], action=a["action"],
-                 confidence=0.9, mode=a.get("mode"), extent=a.get("extent"))
+        Proposal(
+            category=a["category"],
+            phrase=a["phrase"],
+            action=a["action"],
+            confidence=0.9,
+            mode=a.get("mode"),
+            extent=a.get("extent"),
+        )
         for a in scenario.vlm_script()["answers"][0]["proposals"]
-    ]  # fmt: skip
+    ]
     backend = ScriptedGroundingBackend.from_synthetic(seed=0)
     found = backend.detect(frame.rgb, proposals)
     dets = GroundingCore(GroundingConfig()).build(frame.rgb, None, found)
@@ -175,12 +181,15 @@ def stage_compute(settings, frame, n: int = 30) -> dict[str, dict[str, float]]:
         core.update(obs.model_copy(update={"stamp": float(next(stamps))}))
 
     return {
-        "geometry": {"median": _median_ms(
-            lambda: observe(dets, lidar, depth, pose.pose, settings.geometry), n)},
+        "geometry": {
+            "median": _median_ms(
+                lambda: observe(dets, lidar, depth, pose.pose, settings.geometry), n
+            )
+        },
         "patches": {"median": _median_ms(patches_update, n)},
         "codec_lidar_20k": {"median": _median_ms(lambda: decode(encode(lidar), type(lidar)), n)},
         "codec_detections": {"median": _median_ms(lambda: decode(encode(dets), type(dets)), n)},
-    }  # fmt: skip
+    }
 
 
 def fusion_time(size: int, n_patches: int = 100, n: int = 30) -> dict[str, float]:
@@ -235,7 +244,7 @@ def run_latency_bench(out: Path, trials: int = 200) -> dict[str, Any]:
             "lidar_points": len(frame[1].points),
             "depth": list(frame[2].depth_m.shape),
             "instances": len(frame[3].detections),
-        },  # fmt: skip
+        },
         "machine": machine(),
     }
     (out / "latency.json").write_text(json.dumps(result, indent=2))

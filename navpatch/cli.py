@@ -72,8 +72,9 @@ def up(
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    launcher = Launcher(config_path=str(config) if config else None, services=names, port=port,
-                        log_dir=log_dir)  # fmt: skip
+    launcher = Launcher(
+        config_path=str(config) if config else None, services=names, port=port, log_dir=log_dir
+    )
     launcher.start()
     try:
         launcher.wait_ready(60)

@@ -205,9 +205,14 @@ class RegionMsg(Model):
         i0, j0, w, h = region.bbox()
         idx = (region.cells[:, 1] - j0).astype(np.int64) * w + (region.cells[:, 0] - i0)
         return cls(
-            frame_id=region.frame_id, resolution_m=region.resolution_m,
-            i0=i0, j0=j0, width=w, height=h, indices=idx.astype(np.uint32),
-        )  # fmt: skip
+            frame_id=region.frame_id,
+            resolution_m=region.resolution_m,
+            i0=i0,
+            j0=j0,
+            width=w,
+            height=h,
+            indices=idx.astype(np.uint32),
+        )
 
     def to_region(self) -> Region:
         idx = self.indices.astype(np.int64)
@@ -346,7 +351,17 @@ class Heartbeat(Message):
 MESSAGE_TYPES: dict[str, type[Message]] = {
     cls.SCHEMA: cls
     for cls in (
-        RgbImage, DepthImage, LidarScan, Pose, ProposalSet, Detections, ObservationSet,
-        PatchEvent, PatchSet, Costmap, OccupancyGrid, Heartbeat,
+        RgbImage,
+        DepthImage,
+        LidarScan,
+        Pose,
+        ProposalSet,
+        Detections,
+        ObservationSet,
+        PatchEvent,
+        PatchSet,
+        Costmap,
+        OccupancyGrid,
+        Heartbeat,
     )
-}  # fmt: skip
+}

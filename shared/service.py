@@ -146,7 +146,7 @@ class Service:
         return handle
 
     def check_order(self, stream: str, stamp: float, slack_s: float = 0.0) -> None:
-        """Refuse a stamp older than the newest one seen on ``stream`` (by more than ``slack_s``)."""
+        """Refuse a stamp older than the newest seen on ``stream`` by more than ``slack_s``."""
         newest = self._newest.get(stream)
         if newest is not None and stamp < newest - slack_s:
             raise Rejected("stamp_out_of_order", f"{stream}: {stamp:.3f} after {newest:.3f}")

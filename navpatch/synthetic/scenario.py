@@ -67,29 +67,41 @@ def build_world() -> World:
         room=Room(size_x_m=8.0, size_y_m=6.0, wall_thickness_m=0.1, wall_height_m=2.5),
         objects=(
             WorldObject(
-                CONE_ID, "traffic cone", "orange traffic cone",
+                CONE_ID,
+                "traffic cone",
+                "orange traffic cone",
                 Cylinder(center_xy=(4.0, 2.45), radius=0.15, z0=0.0, z1=0.5),
-                color_rgb=(255, 110, 20), action=Action.EXTEND,
-                mode=ExtendMode.AROUND, extent=ExtentLevel.MEDIUM,
+                color_rgb=(255, 110, 20),
+                action=Action.EXTEND,
+                mode=ExtendMode.AROUND,
+                extent=ExtentLevel.MEDIUM,
                 moves=(Move(CONE_MOVE_AT_S, *CONE_MOVE_XY_M),),
             ),
             WorldObject(
-                CURTAIN_ID, "curtain", "hanging fabric curtain",
+                CURTAIN_ID,
+                "curtain",
+                "hanging fabric curtain",
                 Box(center=(5.0, 3.3, 1.025), size=(0.04, 1.2, 1.95)),
-                color_rgb=(140, 50, 80), action=Action.REMOVE,
+                color_rgb=(140, 50, 80),
+                action=Action.REMOVE,
             ),
             WorldObject(
-                CABLE_ID, "floor cable", "black cable on the floor",
+                CABLE_ID,
+                "floor cable",
+                "black cable on the floor",
                 Box(center=(3.1, 3.75, 0.01), size=(1.2, 0.03, 0.02), yaw=0.5),
-                color_rgb=(25, 25, 25), action=Action.ADD,
+                color_rgb=(25, 25, 25),
+                action=Action.ADD,
             ),
             WorldObject(
-                BOX_ID, "box", "cardboard box",
+                BOX_ID,
+                "box",
+                "cardboard box",
                 Box(center=(6.6, 5.0, 0.175), size=(0.4, 0.4, 0.35)),
                 color_rgb=(175, 135, 85),
             ),
         ),
-    )  # fmt: skip
+    )
 
 
 @dataclass(frozen=True)
@@ -207,20 +219,29 @@ class SyntheticScenario:
             stamp=t,
             pose=Pose(stamp=t, frame_id="map", pose=pose),
             lidar=LidarScan(
-                stamp=t, frame_id=self.lidar.frame_id, extrinsic=self.lidar.extrinsic,
+                stamp=t,
+                frame_id=self.lidar.frame_id,
+                extrinsic=self.lidar.extrinsic,
                 points=returns.points,
             ),
             depth=DepthImage(
-                stamp=t, frame_id=cam.frame_id, intrinsics=cam.intrinsics,
-                extrinsic=cam.extrinsic, depth_m=view.depth_m,
+                stamp=t,
+                frame_id=cam.frame_id,
+                intrinsics=cam.intrinsics,
+                extrinsic=cam.extrinsic,
+                depth_m=view.depth_m,
             ),
             rgb=RgbImage(
-                stamp=t, frame_id=cam.frame_id, seq=index, intrinsics=cam.intrinsics,
-                extrinsic=cam.extrinsic, image=view.rgb,
+                stamp=t,
+                frame_id=cam.frame_id,
+                seq=index,
+                intrinsics=cam.intrinsics,
+                extrinsic=cam.extrinsic,
+                image=view.rgb,
             ),
             instances=view.instances,
             lidar_instances=returns.instances,
-        )  # fmt: skip
+        )
 
     def visible_pixels(self) -> dict[int, np.ndarray]:
         """Instance id -> (n_frames,) count of that object's pixels in every frame."""
@@ -255,14 +276,28 @@ class SyntheticScenario:
         """The scripted VLM's answers: one every 5 s of sensor time, each naming the three
         NavPatch objects (confidence >= 0.65) and the box (0.5, below the threshold)."""
         proposals = [
-            {"category": "traffic cone", "phrase": "orange traffic cone", "action": "EXTEND",
-             "confidence": 0.92, "mode": "AROUND", "extent": "medium"},
-            {"category": "curtain", "phrase": "hanging fabric curtain", "action": "REMOVE",
-             "confidence": 0.86},
-            {"category": "floor cable", "phrase": "black cable on the floor", "action": "ADD",
-             "confidence": 0.81},
+            {
+                "category": "traffic cone",
+                "phrase": "orange traffic cone",
+                "action": "EXTEND",
+                "confidence": 0.92,
+                "mode": "AROUND",
+                "extent": "medium",
+            },
+            {
+                "category": "curtain",
+                "phrase": "hanging fabric curtain",
+                "action": "REMOVE",
+                "confidence": 0.86,
+            },
+            {
+                "category": "floor cable",
+                "phrase": "black cable on the floor",
+                "action": "ADD",
+                "confidence": 0.81,
+            },
             {"category": "box", "phrase": "cardboard box", "action": "ADD", "confidence": 0.5},
-        ]  # fmt: skip
+        ]
         stamps = np.arange(0.0, self.duration_s + 1e-9, VLM_PERIOD_S)
         answers = [
             {

@@ -12,7 +12,7 @@ from collections.abc import Callable
 from navpatch.shared.bus import Bus
 from navpatch.shared.keys import Keys
 from navpatch.shared.messages import DepthImage, Detections, LidarScan, ObservationSet, Pose
-from navpatch.shared.service import Service
+from navpatch.shared.service import Rejected, Service
 
 from .config import GeometryConfig
 from .core import GeometryCore
@@ -28,15 +28,30 @@ class GeometryNode(Service):
         self.on(keys.lidar, LidarScan, self._feed(self.core.push_lidar), capacity=8)
         self.on(keys.depth, DepthImage, self._feed(self.core.push_depth), capacity=8)
         self.on(keys.pose, Pose, self._feed(self.core.push_pose), capacity=256)
-        self.on(keys.detections, Detections, self._feed(self.core.push_detections), capacity=32)
+        self.on(keys.detections, Detections, self.on_detections, capacity=32)
+        self._push_detections = self._feed(self.core.push_detections)
+
+    def on_detections(self, dets: Detections) -> None:
+        # an empty mask carries no object: counted and logged; the frame's other detections
+        # (and the frame itself, which downstream counts on) still go through
+        for i, d in enumerate(dets.detections):
+            if not d.mask.bits.any():
+                self.reject("empty_mask", f"frame {dets.image_seq} detection {i} ({d.category})")
+        self._push_detections(dets)
 
     def _feed(self, push: Callable[..., list[ObservationSet]]):
         def handler(msg) -> None:
+            before = self.core.rejected.copy()
             for obs in push(msg):
                 self.last_stamp = obs.stamp
                 self.out.put(obs)
+            refused = list((self.core.rejected - before).elements())
+            if refused:  # the core refused this message or a frame it completed
+                for reason in refused[1:]:
+                    self.reject(reason, f"{type(msg).__name__} at stamp {msg.stamp:.3f}")
+                raise Rejected(refused[0], f"{type(msg).__name__} at stamp {msg.stamp:.3f}")
 
         return handler
 
     def extra_counters(self) -> dict[str, int]:
-        return {f"core.{k}": v for k, v in self.core.rejected.items()}
+        return {f"frames.{k}": v for k, v in self.core.counts.items()}

@@ -224,9 +224,15 @@ class PatchCore:
             return None
         if change.kind is PatchEventKind.COMMIT:
             track.patch = PatchState(
-                change.region, change.anchor_xy, obs.action, obs.mode, obs.extent,
-                committed_at=stamp, updated_at=stamp, expires_at=expires_at,
-            )  # fmt: skip
+                change.region,
+                change.anchor_xy,
+                obs.action,
+                obs.mode,
+                obs.extent,
+                committed_at=stamp,
+                updated_at=stamp,
+                expires_at=expires_at,
+            )
             self.counters.commits += 1
         else:
             patch = track.patch
@@ -278,11 +284,18 @@ def _check_order(stamp: float, newest: float | None, what: str) -> None:
 def _patch_msg(track: Track) -> Patch:
     p = track.patch
     return Patch(
-        instance_id=track.instance_id, category=track.category, action=p.action,
-        mode=p.mode, extent=p.extent, region=RegionMsg.from_region(p.region),
-        anchor_xy=p.anchor_xy, committed_at=p.committed_at, updated_at=p.updated_at,
-        expires_at=p.expires_at, revision=p.revision,
-    )  # fmt: skip
+        instance_id=track.instance_id,
+        category=track.category,
+        action=p.action,
+        mode=p.mode,
+        extent=p.extent,
+        region=RegionMsg.from_region(p.region),
+        anchor_xy=p.anchor_xy,
+        committed_at=p.committed_at,
+        updated_at=p.updated_at,
+        expires_at=p.expires_at,
+        revision=p.revision,
+    )
 
 
 def _event(stamp: float, kind: PatchEventKind, track: Track, reason: str) -> PatchEvent:

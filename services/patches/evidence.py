@@ -122,17 +122,25 @@ def region_from_data(data: dict[str, Any]) -> Region:
 
 def window_to_data(window: EvidenceWindow) -> list[dict[str, Any]]:
     return [
-        {"stamp": s.stamp, "region": region_to_data(s.region), "q": s.q,
-         "anchor_xy": None if s.anchor_xy is None else list(s.anchor_xy)}
+        {
+            "stamp": s.stamp,
+            "region": region_to_data(s.region),
+            "q": s.q,
+            "anchor_xy": None if s.anchor_xy is None else list(s.anchor_xy),
+        }
         for s in window.samples
-    ]  # fmt: skip
+    ]
 
 
 def window_from_data(data: list[dict[str, Any]]) -> EvidenceWindow:
     return EvidenceWindow(
         tuple(
-            Sample(s["stamp"], region_from_data(s["region"]), s["q"],
-                   None if s["anchor_xy"] is None else tuple(s["anchor_xy"]))
+            Sample(
+                s["stamp"],
+                region_from_data(s["region"]),
+                s["q"],
+                None if s["anchor_xy"] is None else tuple(s["anchor_xy"]),
+            )
             for s in data
         )
-    )  # fmt: skip
+    )

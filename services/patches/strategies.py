@@ -102,17 +102,24 @@ class Track:
         if self.patch is not None:
             p = self.patch
             patch = {
-                "region": region_to_data(p.region), "anchor_xy": list(p.anchor_xy),
-                **_labels_to_data(p), "committed_at": p.committed_at,
-                "updated_at": p.updated_at, "expires_at": p.expires_at, "revision": p.revision,
-            }  # fmt: skip
+                "region": region_to_data(p.region),
+                "anchor_xy": list(p.anchor_xy),
+                **_labels_to_data(p),
+                "committed_at": p.committed_at,
+                "updated_at": p.updated_at,
+                "expires_at": p.expires_at,
+                "revision": p.revision,
+            }
         return {
-            "instance_id": self.instance_id, "category": self.category, **_labels_to_data(self),
+            "instance_id": self.instance_id,
+            "category": self.category,
+            **_labels_to_data(self),
             "last_region": region_to_data(self.last_region),
             "last_accepted_at": self.last_accepted_at,
-            "window": window_to_data(self.window), "replacement": window_to_data(self.replacement),
+            "window": window_to_data(self.window),
+            "replacement": window_to_data(self.replacement),
             "patch": patch,
-        }  # fmt: skip
+        }
 
     @classmethod
     def from_data(cls, d: dict[str, Any]) -> Track:
@@ -121,15 +128,24 @@ class Track:
         if d["patch"] is not None:
             p = d["patch"]
             patch = PatchState(
-                region_from_data(p["region"]), tuple(p["anchor_xy"]), *_labels_from_data(p),
-                committed_at=p["committed_at"], updated_at=p["updated_at"],
-                expires_at=p["expires_at"], revision=p["revision"],
-            )  # fmt: skip
+                region_from_data(p["region"]),
+                tuple(p["anchor_xy"]),
+                *_labels_from_data(p),
+                committed_at=p["committed_at"],
+                updated_at=p["updated_at"],
+                expires_at=p["expires_at"],
+                revision=p["revision"],
+            )
         return cls(
-            d["instance_id"], d["category"], *_labels_from_data(d),
-            region_from_data(d["last_region"]), d["last_accepted_at"],
-            window_from_data(d["window"]), window_from_data(d["replacement"]), patch,
-        )  # fmt: skip
+            d["instance_id"],
+            d["category"],
+            *_labels_from_data(d),
+            region_from_data(d["last_region"]),
+            d["last_accepted_at"],
+            window_from_data(d["window"]),
+            window_from_data(d["replacement"]),
+            patch,
+        )
 
 
 _LABELS = (("action", Action), ("mode", ExtendMode), ("extent", ExtentLevel))

@@ -26,8 +26,13 @@ def runs(tmp_path_factory):
 
 
 def event_key(e):
-    return (e.kind.value, e.patch.action.value, e.patch.instance_id, round(e.stamp, 6),
-            e.patch.region.to_region().keys.tobytes())  # fmt: skip
+    return (
+        e.kind.value,
+        e.patch.action.value,
+        e.patch.instance_id,
+        round(e.stamp, 6),
+        e.patch.region.to_region().keys.tobytes(),
+    )
 
 
 def test_scenario_exercises_every_event(runs):

@@ -28,10 +28,17 @@ def box(i0: int, j0: int, w: int = 6, h: int = 6) -> Region:
 def obs(region: Region, q: float, admitted: bool, category: str = "cone") -> InstanceObservation:
     msg = RegionMsg.from_region(region)
     return InstanceObservation(
-        detection_index=0, category=category, phrase=category, action=Action.ADD, score=0.9,
-        modalities=[], admitted=admitted, region=msg if admitted else None,
-        candidate_region=msg, weight=q if admitted else 0.0,
-    )  # fmt: skip
+        detection_index=0,
+        category=category,
+        phrase=category,
+        action=Action.ADD,
+        score=0.9,
+        modalities=[],
+        admitted=admitted,
+        region=msg if admitted else None,
+        candidate_region=msg,
+        weight=q if admitted else 0.0,
+    )
 
 
 def frame(stamp: float, observations: list[InstanceObservation]) -> ObservationSet:

@@ -51,7 +51,7 @@ def test_inproc_delivery_order_and_latest_only():
         await bus.close()
         return got_all, got_latest, bus
 
-    got_all, got_latest, bus = asyncio.run(go())
+    got_all, got_latest, _bus = asyncio.run(go())
     assert got_all == [bytes([i]) for i in range(100)]
     # the slow latest-only consumer saw the first item, then only the newest one
     assert got_latest[-1] == bytes([99]) and len(got_latest) < 10

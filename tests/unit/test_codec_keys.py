@@ -96,7 +96,23 @@ def test_keys_are_built_from_the_robot_id():
     assert k.rgb == "navpatch/r2/sensors/rgb"
     assert k.costmap == "navpatch/r2/fusion/costmap"
     assert k.heartbeat("geometry", "1") == "navpatch/r2/health/geometry/1"
-    assert len({k.rgb, k.depth, k.lidar, k.pose, k.proposals, k.detections, k.observations,
-                k.patch_events, k.patch_set, k.costmap, k.occupancy_grid}) == 11  # fmt: skip
+    assert (
+        len(
+            {
+                k.rgb,
+                k.depth,
+                k.lidar,
+                k.pose,
+                k.proposals,
+                k.detections,
+                k.observations,
+                k.patch_events,
+                k.patch_set,
+                k.costmap,
+                k.occupancy_grid,
+            }
+        )
+        == 11
+    )
     with pytest.raises(ValueError):
         Keys("bad/robot")

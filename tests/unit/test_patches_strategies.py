@@ -46,19 +46,29 @@ def obs(
     """An observation as geometry makes it: a rejected one has only its candidate region."""
     cand = candidate if candidate is not None else region
     return InstanceObservation(
-        detection_index=0, category=category, phrase=category,
-        action=labels.pop("action", Action.ADD), score=0.9, modalities=[], admitted=admitted,
+        detection_index=0,
+        category=category,
+        phrase=category,
+        action=labels.pop("action", Action.ADD),
+        score=0.9,
+        modalities=[],
+        admitted=admitted,
         region=RegionMsg.from_region(region) if admitted else None,
-        candidate_region=RegionMsg.from_region(cand), weight=q if admitted else 0.0,
-        anchor_xy=anchor, **labels,
-    )  # fmt: skip
+        candidate_region=RegionMsg.from_region(cand),
+        weight=q if admitted else 0.0,
+        anchor_xy=anchor,
+        **labels,
+    )
 
 
 def frame(stamp: float, *observations: InstanceObservation) -> ObservationSet:
     return ObservationSet(
-        stamp=stamp, frame_id="map", image_seq=0, robot_xy=(0.0, 0.0),
+        stamp=stamp,
+        frame_id="map",
+        image_seq=0,
+        robot_xy=(0.0, 0.0),
         observations=list(observations),
-    )  # fmt: skip
+    )
 
 
 def run(core: PatchCore, *frames: ObservationSet):
@@ -344,8 +354,17 @@ def test_snapshot_round_trip_continues_identically():
         for f in tail:
             events, ps = c.update(f)
             for p in [e.patch for e in events] + ps.patches:
-                out.append((p.instance_id, p.action, p.mode, p.revision, p.anchor_xy,
-                            p.expires_at, tuple(region_of(p).keys.tolist())))  # fmt: skip
+                out.append(
+                    (
+                        p.instance_id,
+                        p.action,
+                        p.mode,
+                        p.revision,
+                        p.anchor_xy,
+                        p.expires_at,
+                        tuple(region_of(p).keys.tolist()),
+                    )
+                )
             out.append(ps.seq)
         return out, dict(c.counters)
 

@@ -16,19 +16,23 @@ from navpatch.synthetic.scenario import CABLE_ID, CONE_ID, SyntheticScenario
 
 def _image(stamp: float = 0.0, seq: int = 0, h: int = 20, w: int = 30) -> RgbImage:
     return RgbImage(
-        stamp=stamp, frame_id="cam", seq=seq,
+        stamp=stamp,
+        frame_id="cam",
+        seq=seq,
         intrinsics=Intrinsics(fx=20, fy=20, cx=(w - 1) / 2, cy=(h - 1) / 2, width=w, height=h),
-        extrinsic=Transform(), image=np.zeros((h, w, 3), np.uint8),
-    )  # fmt: skip
+        extrinsic=Transform(),
+        image=np.zeros((h, w, 3), np.uint8),
+    )
 
 
 def _answer(stamp: float, category: str, latency: float = 1.8) -> dict:
     return {
         "stamp": stamp,
         "latency_s": latency,
-        "proposals": [{"category": category, "phrase": category, "action": "ADD",
-                       "confidence": 0.9}],
-    }  # fmt: skip
+        "proposals": [
+            {"category": category, "phrase": category, "action": "ADD", "confidence": 0.9}
+        ],
+    }
 
 
 # scripted VLM -------------------------------------------------------------------------------------
@@ -39,8 +43,14 @@ def test_vlm_answers_with_the_last_entry_not_after_the_image():
         script={"answers": [_answer(1.0, "a", 1.5), _answer(5.0, "b"), _answer(10.0, "c")]}
     )
     assert vlm.propose(_image(0.5)).proposals == []
-    expected = {1.0: ("a", 1.5), 4.99: ("a", 1.5), 5.0: ("b", 1.8), 9.0: ("b", 1.8),
-                10.0: ("c", 1.8), 99.0: ("c", 1.8)}  # fmt: skip
+    expected = {
+        1.0: ("a", 1.5),
+        4.99: ("a", 1.5),
+        5.0: ("b", 1.8),
+        9.0: ("b", 1.8),
+        10.0: ("c", 1.8),
+        99.0: ("c", 1.8),
+    }
     for stamp, (category, latency) in expected.items():
         answer = vlm.propose(_image(stamp))
         assert [p.category for p in answer.proposals] == [category], stamp
@@ -74,18 +84,30 @@ def test_vlm_reads_the_synthetic_script_from_a_file(tmp_path):
 @pytest.mark.parametrize(
     ("entry", "words"),
     [
-        ({"stamp": 5.0, "latency_s": 1.0, "proposals": [
-            {"category": "x", "phrase": "x", "action": "FLY", "confidence": 0.9}]},
-         ["answer 1", "stamp 5.0", "proposals.0.action"]),
-        ({"stamp": 5.0, "latency_s": 1.0, "proposals": [
-            {"category": "x", "phrase": "x", "action": "EXTEND", "confidence": 0.9}]},
-         ["answer 1", "mode and an extent"]),
+        (
+            {
+                "stamp": 5.0,
+                "latency_s": 1.0,
+                "proposals": [{"category": "x", "phrase": "x", "action": "FLY", "confidence": 0.9}],
+            },
+            ["answer 1", "stamp 5.0", "proposals.0.action"],
+        ),
+        (
+            {
+                "stamp": 5.0,
+                "latency_s": 1.0,
+                "proposals": [
+                    {"category": "x", "phrase": "x", "action": "EXTEND", "confidence": 0.9}
+                ],
+            },
+            ["answer 1", "mode and an extent"],
+        ),
         ({"stamp": 5.0, "proposals": []}, ["answer 1", "latency_s"]),
         ({"stamp": 5.0, "latency_s": 1.0, "proposals": [], "extra": 1}, ["answer 1", "extra"]),
         ({"stamp": 0.5, "latency_s": 1.0, "proposals": []}, ["answer 1", "must not decrease"]),
         ("nonsense", ["answer 1"]),
     ],
-)  # fmt: skip
+)
 def test_vlm_malformed_script_names_the_bad_entry(tmp_path, entry, words):
     import yaml
 
@@ -120,8 +142,14 @@ def _ground_truth() -> tuple[np.ndarray, dict[int, str]]:
     return ids, {1: "Traffic Cone", 2: "traffic cone", 3: "traffic cone", 5: "curtain", 9: "cable"}
 
 
-CONE = Proposal(category="traffic cone", phrase="orange cone", action=Action.EXTEND,
-                confidence=0.9, mode=ExtendMode.AROUND, extent=ExtentLevel.MEDIUM)  # fmt: skip
+CONE = Proposal(
+    category="traffic cone",
+    phrase="orange cone",
+    action=Action.EXTEND,
+    confidence=0.9,
+    mode=ExtendMode.AROUND,
+    extent=ExtentLevel.MEDIUM,
+)
 
 
 def test_grounding_gives_one_detection_per_visible_object_of_the_category():

@@ -219,8 +219,12 @@ def test_frame_messages_pass_validation_and_share_the_stamp(scenario):
     frame = scenario.frame(10)
     assert frame.stamp == pytest.approx(10 / 6.0)
     assert frame.rgb.seq == 10
-    for msg, cls in ((frame.rgb, RgbImage), (frame.depth, DepthImage),
-                     (frame.lidar, LidarScan), (frame.pose, Pose)):  # fmt: skip
+    for msg, cls in (
+        (frame.rgb, RgbImage),
+        (frame.depth, DepthImage),
+        (frame.lidar, LidarScan),
+        (frame.pose, Pose),
+    ):
         back = decode(encode(msg), cls)
         assert back.stamp == frame.stamp
     assert frame.pose.frame_id == "map" and frame.pose.child_frame_id == "base_link"

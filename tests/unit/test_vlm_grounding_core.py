@@ -40,10 +40,14 @@ def test_no_second_request_while_one_is_in_flight():
 def test_threshold_one_per_category_and_valid_from():
     core = VlmCore(VlmConfig())
     answer = VlmAnswer(
-        [prop("cone", 0.9, "EXTEND", mode="AROUND", extent="medium"), prop("box", 0.64),
-         prop("Cone", 0.7, "ADD"), prop("cable", 0.65)],
+        [
+            prop("cone", 0.9, "EXTEND", mode="AROUND", extent="medium"),
+            prop("box", 0.64),
+            prop("Cone", 0.7, "ADD"),
+            prop("cable", 0.65),
+        ],
         latency_s=1.8,
-    )  # fmt: skip
+    )
     ps = core.accept(answer, 10.0, "cam", "test")
     # 0.64 < 0.65 dropped; 0.65 kept (reject only below); the 0.9 cone beats the 0.7 one
     assert [(p.category, p.confidence) for p in ps.proposals] == [("cone", 0.9), ("cable", 0.65)]
@@ -58,8 +62,13 @@ def test_extend_needs_mode_and_extent():
 
 
 def pset(seq, valid_from, cats=("cone",)) -> ProposalSet:
-    return ProposalSet(stamp=max(0.0, valid_from - 1.8), frame_id="cam", seq=seq, valid_from=valid_from,
-                       proposals=[prop(c, 0.9) for c in cats])  # fmt: skip
+    return ProposalSet(
+        stamp=max(0.0, valid_from - 1.8),
+        frame_id="cam",
+        seq=seq,
+        valid_from=valid_from,
+        proposals=[prop(c, 0.9) for c in cats],
+    )
 
 
 def test_grounding_picks_newest_set_in_force():
@@ -76,13 +85,24 @@ def test_grounding_picks_newest_set_in_force():
 
 
 def test_grounding_drops_detections_with_wrong_mask_size():
-    img = RgbImage(stamp=2.0, frame_id="cam", seq=3,
-                   intrinsics=Intrinsics(fx=100, fy=100, cx=4, cy=3, width=8, height=6),
-                   extrinsic=Transform(), image=np.zeros((6, 8, 3), np.uint8))  # fmt: skip
+    img = RgbImage(
+        stamp=2.0,
+        frame_id="cam",
+        seq=3,
+        intrinsics=Intrinsics(fx=100, fy=100, cx=4, cy=3, width=8, height=6),
+        extrinsic=Transform(),
+        image=np.zeros((6, 8, 3), np.uint8),
+    )
 
     def det(h, w):
-        return Detection(box=(0, 0, 1, 1), mask=Mask.from_array(np.ones((h, w), bool)),
-                         phrase="cone", category="cone", action="ADD", score=0.9)  # fmt: skip
+        return Detection(
+            box=(0, 0, 1, 1),
+            mask=Mask.from_array(np.ones((h, w), bool)),
+            phrase="cone",
+            category="cone",
+            action="ADD",
+            score=0.9,
+        )
 
     core = GroundingCore(GroundingConfig())
     out = core.build(img, pset(0, 1.0), [det(6, 8), det(5, 8)])
