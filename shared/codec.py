@@ -61,11 +61,8 @@ def _default(obj: Any) -> Any:
         arr = np.ascontiguousarray(obj)
         if arr.dtype.str not in ALLOWED_DTYPES:
             raise TypeError(f"dtype {arr.dtype} cannot be sent")
-        return {
-            "__nd__": arr.dtype.str,
-            "shape": list(arr.shape),
-            "data": memoryview(arr).cast("B"),
-        }
+        data = memoryview(arr).cast("B") if arr.size else b""  # no view of a 0 in a shape
+        return {"__nd__": arr.dtype.str, "shape": list(arr.shape), "data": data}
     raise TypeError(f"cannot encode {type(obj).__name__}")
 
 

@@ -17,6 +17,7 @@ their 64-bit key, so set operations are ``numpy`` merges, not Python loops.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -24,6 +25,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 _MASK32 = np.int64(0xFFFFFFFF)
+_LITTLE_ENDIAN = sys.byteorder == "little"
 
 
 def cell_keys(cells: np.ndarray) -> np.ndarray:
@@ -33,12 +35,45 @@ def cell_keys(cells: np.ndarray) -> np.ndarray:
 
 
 def keys_to_cells(keys: np.ndarray) -> np.ndarray:
-    """Inverse of ``cell_keys``."""
-    k = np.asarray(keys, dtype=np.int64)
+    """Inverse of ``cell_keys``.
+
+    On a little-endian machine a key's two 32-bit halves already are (j, i) as int32, so the
+    cells are a reordered copy of the keys' memory instead of five arithmetic passes.
+    """
+    k = np.ascontiguousarray(keys, dtype=np.int64).reshape(-1)
+    if _LITTLE_ENDIAN:
+        return k.view(np.int32).reshape(-1, 2)[:, ::-1].copy()
     i = k >> 32
     j = (k & _MASK32).astype(np.int64)
     j = np.where(j >= 2**31, j - 2**32, j)
     return np.stack([i, j], axis=1).astype(np.int32)
+
+
+def sorted_unique(keys: np.ndarray, kind: str = "quicksort") -> np.ndarray:
+    """Ascending unique int64 keys by a sort and one comparison (``kind="stable"`` merges runs
+    that are already sorted in linear time). ``np.unique`` gives the same array, but its hash
+    table (numpy 2.x) takes about four times as long on the few thousand cells of a region."""
+    s = np.sort(np.asarray(keys, dtype=np.int64).reshape(-1), kind=kind)
+    if s.size < 2:
+        return s
+    keep = np.empty(s.size, dtype=bool)
+    keep[0] = True
+    np.not_equal(s[1:], s[:-1], out=keep[1:])
+    return s[keep]
+
+
+def raster_keys(mask_ij: np.ndarray, i0: int, j0: int) -> np.ndarray:
+    """Sorted keys of the True cells of a raster indexed ``[i - i0, j - j0]`` (column-major
+    lattice order, e.g. the transpose of a ``[row, col]`` image).
+
+    ``nonzero`` lists cells by i, then by signed j, which is key order unless the raster's j
+    range holds both signs (the low word is unsigned): only then are the keys sorted.
+    """
+    ii, jj = np.nonzero(mask_ij)
+    keys = ((ii + i0) << 32) | ((jj + j0) & _MASK32)
+    if j0 < 0 <= j0 + mask_ij.shape[1] - 1:
+        keys.sort()
+    return keys
 
 
 @dataclass(frozen=True)
@@ -114,12 +149,22 @@ class Region:
     @classmethod
     def from_cells(cls, cells: np.ndarray, resolution_m: float, frame_id: str = "map") -> Region:
         """Region from any (N, 2) integer cells; duplicates are merged."""
-        keys = np.unique(cell_keys(cells))
-        return cls(keys_to_cells(keys), resolution_m, frame_id)
+        return cls.from_sorted_keys(sorted_unique(cell_keys(cells)), resolution_m, frame_id)
 
     @classmethod
     def from_keys(cls, keys: np.ndarray, resolution_m: float, frame_id: str = "map") -> Region:
-        return cls(keys_to_cells(np.unique(keys)), resolution_m, frame_id)
+        return cls.from_sorted_keys(sorted_unique(keys), resolution_m, frame_id)
+
+    @classmethod
+    def from_sorted_keys(
+        cls, keys: np.ndarray, resolution_m: float, frame_id: str = "map"
+    ) -> Region:
+        """Region from cell keys that are already unique and ascending (the caller's promise,
+        not checked): no sort, and the keys are kept for the set operations."""
+        k = np.ascontiguousarray(keys, dtype=np.int64).reshape(-1)
+        region = cls(keys_to_cells(k), resolution_m, frame_id)
+        region.__dict__["keys"] = k  # fills the cached property
+        return region
 
     @classmethod
     def from_points(cls, xy: np.ndarray, resolution_m: float, frame_id: str = "map") -> Region:
@@ -133,9 +178,8 @@ class Region:
         cls, mask: np.ndarray, i0: int, j0: int, resolution_m: float, frame_id: str = "map"
     ) -> Region:
         """Region from a boolean raster; element [row, col] is lattice cell (i0 + col, j0 + row)."""
-        rows, cols = np.nonzero(np.asarray(mask, dtype=bool))
-        cells = np.stack([cols.astype(np.int64) + i0, rows.astype(np.int64) + j0], axis=1)
-        return cls.from_cells(cells, resolution_m, frame_id)
+        m = np.asarray(mask, dtype=bool)
+        return cls.from_sorted_keys(raster_keys(m.T, int(i0), int(j0)), resolution_m, frame_id)
 
     # views -----------------------------------------------------------------------------------
 
@@ -170,9 +214,9 @@ class Region:
         """(i0, j0, width, height) of the smallest lattice box holding every cell."""
         if self.is_empty:
             return (0, 0, 0, 0)
-        lo = self.cells.min(axis=0)
-        hi = self.cells.max(axis=0)
-        return int(lo[0]), int(lo[1]), int(hi[0] - lo[0] + 1), int(hi[1] - lo[1] + 1)
+        i, j = self.cells[:, 0], self.cells[:, 1]  # column reductions beat axis=0 ones
+        i0, i1, j0, j1 = int(i.min()), int(i.max()), int(j.min()), int(j.max())
+        return i0, j0, i1 - i0 + 1, j1 - j0 + 1
 
     def to_mask(self, pad: int = 0) -> tuple[np.ndarray, int, int]:
         """Boolean raster of the region with ``pad`` empty cells around it, and its (i0, j0)."""
@@ -186,19 +230,20 @@ class Region:
     # set algebra -----------------------------------------------------------------------------
 
     def _check(self, other: Region) -> None:
-        if not np.isclose(self.resolution_m, other.resolution_m, rtol=1e-9):
+        # np.isclose(a, b, rtol=1e-9) in plain floats: |a - b| <= 1e-8 + 1e-9 * |b|
+        a, b = self.resolution_m, other.resolution_m
+        if a != b and not abs(a - b) <= 1e-8 + 1e-9 * abs(b):
             raise ValueError("regions of different resolutions cannot be combined")
 
     def union(self, other: Region) -> Region:
         self._check(other)
-        return Region(
-            keys_to_cells(np.union1d(self.keys, other.keys)), self.resolution_m, self.frame_id
-        )
+        keys = sorted_unique(np.concatenate([self.keys, other.keys]), kind="stable")
+        return Region.from_sorted_keys(keys, self.resolution_m, self.frame_id)
 
     def intersection(self, other: Region) -> Region:
         self._check(other)
         keys = np.intersect1d(self.keys, other.keys, assume_unique=True)
-        return Region(keys_to_cells(keys), self.resolution_m, self.frame_id)
+        return Region.from_sorted_keys(keys, self.resolution_m, self.frame_id)
 
     def iou(self, other: Region) -> float:
         """Intersection over union of the two cell sets (0 when both are empty)."""

@@ -4,17 +4,25 @@ Two points are linked when they are at most ``cluster_distance_m`` apart; cluste
 connected components of that graph, clusters under ``min_cluster_points`` are dropped, and the
 cluster with the smallest median distance to the camera is selected.
 
-The components are exact, but computed without enumerating every close pair, which for dense
-depth (hundreds of neighbours per point within 0.12 m) costs tens of milliseconds:
+The components are exact, but computed on voxels instead of point pairs, which for dense depth
+(hundreds of neighbours per point within 0.12 m) would cost tens of milliseconds:
 
-1. points are binned into voxels of side ``d / sqrt(3)``; two points of one voxel are closer than
-   ``d``, so every voxel is connected inside;
-2. one representative point per voxel; representatives within ``d`` link their voxels
-   (``cKDTree.query_pairs``, then connected components), giving components that are unions of
-   true ones' parts;
-3. only a pair involving a non-representative point can be missing from step 2, so the parts
-   holding such points search for their pairs with other parts (``sparse_distance_matrix``)
-   and parts that touch are merged.
+1. points are binned into voxels of side ``d / sqrt(3)``: two points of one voxel are closer than
+   ``d``, so every voxel is connected inside. Each voxel's representative is its point nearest
+   the voxel centre;
+2. face, edge and corner neighbours whose representatives are within ``d`` are linked. Every such
+   link is a real one, so these components are parts of the true ones; on a dense surface they
+   usually are the true ones already, and a single part ends the search;
+3. a link between two parts can only join voxels at most two apart on each axis (``d < 2 *
+   side``). Every such voxel pair across two parts is checked exactly (representatives first,
+   then all point pairs), searching from the voxels outside the largest part (every pair across
+   parts has one end there) when they are fewer than half of all voxels, otherwise from every
+   voxel over one half of the neighbourhood.
+
+Neighbour voxels are looked up in a dense index grid when the voxels' box is small, otherwise by
+binary search in the sorted voxel keys. On the benchmark frame (20k-point scan, 424x240 depth)
+this takes 0.1-0.4 ms per modality and instance, against 0.2-1.3 ms for the former
+representative ``cKDTree`` search.
 """
 
 from __future__ import annotations
@@ -23,135 +31,155 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
-_SMALL_PART_POINTS = 64
+_CUBE1 = np.array(list(np.ndindex(3, 3, 3))) - 1
+_CUBE2 = np.array(list(np.ndindex(5, 5, 5))) - 2
+_ADJACENT = _CUBE1[13 + 1 :]  # the 13 of the 26 neighbours that come after the voxel
+_REACH_HALF = _CUBE2[62 + 1 :]  # the 62 of the 124 voxels within two that come after it
+_REACH = np.delete(_CUBE2, 62, axis=0)  # all 124
+_EXACT_FLOAT_KEY = 2**50  # sort keys below this carry the voxel key and a fraction exactly
+_DENSE_CELLS_PER_VOXEL = 1024  # index grid when its cells are at most this many per voxel
 
 
 def components(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
     """(n,) lowest node id of each node's connected component, for undirected edges (i, j).
 
     Hook and compress in numpy: every root adopts the lowest root across its edges, then
-    pointers are jumped to their roots, until no edge joins two roots. A few vectorised rounds
-    replace ``scipy.sparse.csgraph``, whose per-call validation costs more than the work here.
+    pointers are jumped to their roots, until no edge joins two roots; edges found inside one
+    component are dropped for the next round. A few vectorised rounds (10-60 us on the benchmark
+    frame) replace ``scipy.sparse.csgraph.connected_components``, which costs 110 us on a
+    prebuilt 500-node graph and 300 us with the graph built from edge lists, mostly validation.
     """
     labels = np.arange(n)
     i = np.asarray(i, dtype=np.int64)
     j = np.asarray(j, dtype=np.int64)
-    while True:
+    while i.size:
         li, lj = labels[i], labels[j]
         cross = li != lj
         if not cross.any():
-            return labels
-        li, lj = li[cross], lj[cross]
-        low = np.minimum(li, lj)
-        np.minimum.at(labels, li, low)
-        np.minimum.at(labels, lj, low)
+            break
+        i, j, li, lj = i[cross], j[cross], li[cross], lj[cross]
+        np.minimum.at(labels, np.maximum(li, lj), np.minimum(li, lj))
         while True:
             jumped = labels[labels]
-            if np.array_equal(jumped, labels):
+            if (jumped == labels).all():
                 break
             labels = jumped
+    return labels
 
 
-def _box_filter(pts_t: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Mask of the columns of (3, N) points inside the box [lo, hi]."""
-    inside = (pts_t[0] >= lo[0]) & (pts_t[0] <= hi[0])
-    for k in (1, 2):
-        inside &= (pts_t[k] >= lo[k]) & (pts_t[k] <= hi[k])
-    return inside
+@dataclass(frozen=True)
+class _Voxels:
+    """Points binned into voxels, sorted by voxel key; runs of equal key are the voxels."""
+
+    order: np.ndarray  # (N,) point index at each sorted position
+    start: np.ndarray  # (M,) sorted position of each voxel's first point (its representative)
+    size: np.ndarray  # (M,) points per voxel
+    keys: np.ndarray  # (M,) voxel keys, ascending, on a grid padded by two voxels on each side
+    dims: tuple[int, int, int]  # padded grid size
+
+    def lookup(self, src: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(a, b): voxel pairs with b the voxel at ``offset`` from voxel a in ``src``, if any."""
+        _, d1, d2 = self.dims
+        q = self.keys[src][:, None] + ((offsets[:, 0] * d1 + offsets[:, 1]) * d2 + offsets[:, 2])
+        m = self.keys.size
+        total = self.dims[0] * d1 * d2
+        if total <= _DENSE_CELLS_PER_VOXEL * m:
+            grid = np.full(total, -1, dtype=np.int32)
+            grid[self.keys] = np.arange(m, dtype=np.int32)
+            found = grid[q]
+        else:
+            pos = np.minimum(np.searchsorted(self.keys, q), m - 1)
+            found = np.where(self.keys[pos] == q, pos, -1)
+        a, k = np.nonzero(found >= 0)
+        return src[a], found[a, k].astype(np.int64)
 
 
-def _merge_parts(
-    points: np.ndarray, part: np.ndarray, n_parts: int, hidden: np.ndarray, distance_m: float
-) -> np.ndarray:
-    """(n_parts,) root of each part once the parts linked by a pair that the representative
-    search could not see are merged (step 3).
+def _voxelize(pt: np.ndarray, side: float) -> _Voxels:
+    """Voxels of (3, N) points; each voxel's first sorted point is the one nearest its centre."""
+    n = pt.shape[1]
+    scaled = pt / side
+    vox = np.floor(scaled)
+    offset = scaled - vox - 0.5  # position in the voxel relative to its centre, in sides
+    ivox = vox.astype(np.int64)
+    ivox -= ivox.min(axis=1, keepdims=True) - 2
+    d0, d1, d2 = (int(v) + 3 for v in ivox.max(axis=1))
+    keys = (ivox[0] * d1 + ivox[1]) * d2 + ivox[2]
+    if d0 * d1 * d2 < _EXACT_FLOAT_KEY:
+        # squared distance to the centre is < 0.75, scaled below 0.5: within a voxel, nearest first
+        order = np.argsort(keys + (offset * offset).sum(axis=0) / 1.5)
+    else:
+        order = np.argsort(keys, kind="stable")
+    sk = keys[order]
+    starts = np.ones(n, dtype=bool)
+    np.not_equal(sk[1:], sk[:-1], out=starts[1:])
+    start = np.flatnonzero(starts)
+    size = np.diff(start, append=n)
+    return _Voxels(order, start, size, sk[start], (d0, d1, d2))
 
-    Only parts holding non-representative points need a search. A small one asks for every
-    neighbour of its points (cheap where points are sparse); a large one, found only where
-    points are dense and so few in number, asks for its pairs with the other parts' points near
-    its bounding box. Both are single ``sparse_distance_matrix`` calls, exact to the distance.
-    """
-    sizes = np.bincount(part, minlength=n_parts)
-    has_hidden = np.zeros(n_parts, dtype=bool)
-    has_hidden[part[hidden]] = True
-    small = has_hidden & (sizes <= _SMALL_PART_POINTS)
-    pts_t = np.ascontiguousarray(points.T)
-    edges_i: list[np.ndarray] = []
-    edges_j: list[np.ndarray] = []
-    if small.any():
-        src = np.flatnonzero(small[part])
-        src_t = pts_t[:, src]
-        lo, hi = src_t.min(axis=1) - distance_m, src_t.max(axis=1) + distance_m
-        dst = np.flatnonzero(_box_filter(pts_t, lo, hi))
-        near = cKDTree(src_t.T).sparse_distance_matrix(
-            cKDTree(points[dst]), distance_m, output_type="ndarray"
-        )
-        edges_i.append(part[src[near["i"]]])
-        edges_j.append(part[dst[near["j"]]])
-    for a in np.flatnonzero(has_hidden & ~small):
-        own = part == a
-        own_t = pts_t[:, own]
-        lo, hi = own_t.min(axis=1) - distance_m, own_t.max(axis=1) + distance_m
-        others = np.flatnonzero(~own & _box_filter(pts_t, lo, hi))
-        if others.size == 0:
-            continue
-        # only the part's points near the others can pair with them
-        oth_t = pts_t[:, others]
-        lo, hi = oth_t.min(axis=1) - distance_m, oth_t.max(axis=1) + distance_m
-        mine = np.flatnonzero(own & _box_filter(pts_t, lo, hi))
-        if mine.size == 0:
-            continue
-        near = cKDTree(points[mine]).sparse_distance_matrix(
-            cKDTree(oth_t.T), distance_m, output_type="ndarray"
-        )
-        edges_i.append(np.full(near.size, a, dtype=np.int64))
-        edges_j.append(part[others[near["j"]]])
-    if not edges_i:
-        return np.arange(n_parts)
-    return components(n_parts, np.concatenate(edges_i), np.concatenate(edges_j))
+
+def _linked_pairs(
+    pt: np.ndarray, v: _Voxels, a: np.ndarray, b: np.ndarray, d2: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The voxel pairs (a, b) that hold at least one pair of points within the distance."""
+    ra, rb = v.order[v.start[a]], v.order[v.start[b]]
+    diff = pt[:, ra] - pt[:, rb]
+    near = (diff * diff).sum(axis=0) <= d2
+    unsure = ~near & ((v.size[a] > 1) | (v.size[b] > 1))
+    if not unsure.any():
+        return a[near], b[near]
+    # every point pair of the voxel pairs the representatives could not link
+    ua, ub = a[unsure], b[unsure]
+    na, nb = v.size[ua], v.size[ub]
+    count = na * nb
+    pair = np.repeat(np.arange(ua.size), count)
+    k = np.arange(pair.size) - np.repeat(np.cumsum(count) - count, count)
+    nbp = nb[pair]
+    pa = v.order[v.start[ua][pair] + k // nbp]
+    pb = v.order[v.start[ub][pair] + k % nbp]
+    diff = pt[:, pa] - pt[:, pb]
+    hit = pair[(diff * diff).sum(axis=0) <= d2]
+    return np.concatenate([a[near], ua[hit]]), np.concatenate([b[near], ub[hit]])
 
 
 def connected_clusters(points: np.ndarray, distance_m: float) -> np.ndarray:
-    """(N,) component label of each point, labels 0..C-1, for links of length <= ``distance_m``."""
+    """(N,) component label of each point, labels 0..C-1, for links of length <= ``distance_m``.
+
+    Labels are numbered in the order of each component's lowest voxel key, so they do not depend
+    on the order in which links are found.
+    """
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     n = p.shape[0]
     if n <= 1:
         return np.zeros(n, dtype=np.int64)
-    # 1. voxels of side d/sqrt(3): each is connected inside
-    side = distance_m / math.sqrt(3.0) * (1.0 - 1e-9)
-    scaled = np.ascontiguousarray(p.T) / side  # (3, N): row-wise numpy is the fast way
-    vox = np.floor(scaled)
-    offset = scaled - vox - 0.5  # position in the voxel relative to its centre, in sides
-    ivox = vox.astype(np.int64)
-    ivox -= ivox.min(axis=1, keepdims=True)
-    dims = ivox.max(axis=1) + 1
-    keys = (ivox[0] * dims[1] + ivox[1]) * dims[2] + ivox[2]
-    # sort by voxel, then by squared distance to the voxel centre (< 0.75, scaled below 0.5):
-    # the first point of a voxel, its representative, is the one nearest the centre, so that
-    # neighbouring voxels' representatives are about one side apart and mostly link in step 2.
-    # Runs are cut where the exact integer key changes, so even a rounded float key (huge
-    # extents) only splits a voxel into several runs, each still connected inside.
-    order = np.argsort(keys + (offset * offset).sum(axis=0) / 1.5)
-    sk = keys[order]
-    starts = np.ones(n, dtype=bool)
-    np.not_equal(sk[1:], sk[:-1], out=starts[1:])
-    first = order[starts]  # one representative per run
-    voxel_of = np.empty(n, dtype=np.int64)
-    voxel_of[order] = np.cumsum(starts) - 1
-    # 2. representatives link their voxels
-    pairs = cKDTree(p[first]).query_pairs(distance_m, output_type="ndarray")
-    roots = components(first.size, pairs[:, 0], pairs[:, 1])
-    uniq, part_of_voxel = np.unique(roots, return_inverse=True)
-    if uniq.size == 1:
+    pt = np.ascontiguousarray(p.T)  # (3, N): row-wise numpy is the fast way
+    v = _voxelize(pt, distance_m / math.sqrt(3.0) * (1.0 - 1e-9))
+    m = v.keys.size
+    if m == 1:
         return np.zeros(n, dtype=np.int64)
-    part = part_of_voxel.reshape(-1)[voxel_of]
-    # 3. pairs through non-representative points
-    hidden = np.ones(n, dtype=bool)
-    hidden[first] = False
-    merged = _merge_parts(p, part, uniq.size, hidden, distance_m)
-    return np.unique(merged, return_inverse=True)[1].reshape(-1)[part]
+    d2 = distance_m * distance_m
+    # 2. neighbouring voxels linked through their representatives
+    a, b = v.lookup(np.arange(m), _ADJACENT)
+    ra, rb = v.order[v.start[a]], v.order[v.start[b]]
+    diff = pt[:, ra] - pt[:, rb]
+    near = (diff * diff).sum(axis=0) <= d2
+    labels = components(m, a[near], b[near])
+    if not labels.any():
+        return np.zeros(n, dtype=np.int64)
+    # 3. every voxel pair within reach across two parts, checked exactly
+    outside = np.flatnonzero(labels != np.argmax(np.bincount(labels)))
+    if 2 * outside.size < m:
+        a, b = v.lookup(outside, _REACH)
+    else:
+        a, b = v.lookup(np.arange(m), _REACH_HALF)
+    across = labels[a] != labels[b]
+    a, b = _linked_pairs(pt, v, a[across], b[across], d2)
+    if a.size:
+        labels = components(m, labels[a], labels[b])[labels]
+    rank = np.unique(labels, return_inverse=True)[1].reshape(-1)
+    out = np.empty(n, dtype=np.int64)
+    out[v.order] = np.repeat(rank, v.size)
+    return out
 
 
 @dataclass(frozen=True)
@@ -175,6 +203,21 @@ class Clusters:
         """N_clu: points in the selected cluster, 0 when none."""
         return int(self.sizes[self.selected]) if self.selected >= 0 else 0
 
+    @property
+    def selects_all(self) -> bool:
+        """Whether the selected cluster holds every point (so its points need no gathering)."""
+        return self.selected >= 0 and self.selected_size == self.labels.size
+
+
+def _single_cluster(pt: np.ndarray, n: int) -> Clusters:
+    """All N points in one kept cluster: the median from a partition instead of a sort."""
+    x, y, z = pt
+    dist = np.sqrt(x * x + y * y + z * z)
+    lo, hi = (n - 1) // 2, n // 2
+    part = np.partition(dist, (lo, hi))
+    median = 0.5 * (part[lo] + part[hi])
+    return Clusters(np.zeros(n, dtype=np.int64), np.array([n]), np.array([median]), 0)
+
 
 def euclidean_clusters(points_cam: np.ndarray, distance_m: float, min_points: int) -> Clusters:
     """Cluster camera-frame points; select the kept cluster nearest the camera by median.
@@ -183,6 +226,8 @@ def euclidean_clusters(points_cam: np.ndarray, distance_m: float, min_points: in
     """
     p = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
     labels = connected_clusters(p, distance_m)
+    if labels.size >= max(min_points, 1) and not labels.any():
+        return _single_cluster(np.ascontiguousarray(p.T), labels.size)
     counts = np.bincount(labels) if labels.size else np.zeros(0, dtype=np.int64)
     keep = counts >= min_points
     remap = np.full(counts.size, -1, dtype=np.int64)

@@ -60,8 +60,37 @@ class _Frame:
     T_cam_depth: np.ndarray | None
 
 
-def _msg(region: Region | None) -> RegionMsg | None:
-    return None if region is None or region.is_empty else RegionMsg.from_region(region)
+class _Messages:
+    """``RegionMsg`` of each region of one instance, encoded once per distinct region.
+
+    Built with ``model_construct``: the fields are exactly those ``RegionMsg.from_region``
+    computes, from a region whose cells are valid by construction, so validating them again
+    here would only repeat what every receiving service does when it decodes the message.
+    """
+
+    def __init__(self) -> None:
+        self._done: dict[int, tuple[Region, dict]] = {}
+
+    def __call__(self, region: Region | None) -> RegionMsg | None:
+        if region is None or region.is_empty:
+            return None
+        entry = self._done.get(id(region))
+        if entry is None:
+            i0, j0, w, h = region.bbox()
+            cells = region.cells
+            idx = (cells[:, 1] - j0).astype(np.int64) * w + (cells[:, 0] - i0)
+            fields = dict(
+                frame_id=region.frame_id,
+                resolution_m=float(region.resolution_m),
+                i0=i0,
+                j0=j0,
+                width=w,
+                height=h,
+                indices=idx.astype(np.uint32),
+            )
+            fields["indices"].setflags(write=False)  # shared by the messages of one region
+            entry = self._done[id(region)] = (region, fields)  # keeps the id's region alive
+        return RegionMsg.model_construct(**entry[1])
 
 
 def _region(
@@ -100,7 +129,8 @@ def _support(
     n_clu = clusters.selected_size
     if n_clu < cfg.min_selected_cluster_points:
         return _Support(modality, len(cand_cam), n_clu, None, None)
-    xy = ground_xy(transform_points(cand_cam[clusters.selected_indices], frame.T_map_cam))
+    selected = cand_cam if clusters.selects_all else cand_cam[clusters.selected_indices]
+    xy = ground_xy(transform_points(selected, frame.T_map_cam))
     region = _region(det, modality, xy, frame, cfg, counters)
     return _Support(modality, len(cand_cam), n_clu, region, xy.mean(axis=0))
 
@@ -134,8 +164,9 @@ def _instance(
     admission = admit(
         [(q.q, s.region) for q, s in zip(qualities, supports, strict=True)], cfg.q_min
     )
+    msg = _Messages()
     modalities = [
-        ModalityObservation(
+        ModalityObservation.model_construct(
             modality=s.modality,
             n_tot_px=n_tot,
             n_int_px=n_int,
@@ -146,7 +177,7 @@ def _instance(
             q_clu=q.q_clu,
             q=q.q,
             passed=ok,
-            region=_msg(s.region),
+            region=msg(s.region),
         )
         for s, q, ok in zip(supports, qualities, admission.passed, strict=True)
     ]
@@ -156,14 +187,17 @@ def _instance(
         if s.region is not None and not s.region.is_empty
     ]
     candidate: Region | None = None
-    for _, k in with_region:
-        r = supports[k].region
-        candidate = r if candidate is None else candidate.union(r)
+    if [k for _, k in with_region] == [k for k, ok in enumerate(admission.passed) if ok]:
+        candidate = admission.region  # every modality with a region passed: the same union
+    else:
+        for _, k in with_region:
+            r = supports[k].region
+            candidate = r if candidate is None else candidate.union(r)
     anchor = None
     if with_region:
         best = max(with_region, key=lambda e: (e[0], -e[1]))[1]  # best q, first on a tie
         anchor = tuple(float(v) for v in supports[best].anchor_xy)
-    return InstanceObservation(
+    return InstanceObservation.model_construct(
         detection_index=index,
         category=det.category,
         phrase=det.phrase,
@@ -173,8 +207,8 @@ def _instance(
         score=det.score,
         modalities=modalities,
         admitted=admission.admitted,
-        region=_msg(admission.region),
-        candidate_region=_msg(candidate),
+        region=msg(admission.region),
+        candidate_region=msg(candidate),
         weight=admission.weight,
         anchor_xy=anchor,
     )
@@ -223,7 +257,8 @@ def observe(
     observations = [
         _instance(k, det, frame, config, counters) for k, det in enumerate(detections.detections)
     ]
-    return ObservationSet(
+    # model_construct as for the regions (``_Messages``): every field is already valid
+    return ObservationSet.model_construct(
         stamp=detections.stamp,
         frame_id="map",
         image_seq=detections.image_seq,

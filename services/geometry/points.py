@@ -10,7 +10,9 @@ are read-only and are never written to.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -31,11 +33,23 @@ class ProjectedPoints:
     points_cam: np.ndarray  # (N, 3) float64
     rows: np.ndarray  # (N,) int64 pixel row of each point
     cols: np.ndarray  # (N,) int64 pixel column of each point
+    image_shape: tuple[int, int] | None = None  # (H, W) holding every (row, col), when known
+
+    @cached_property
+    def pixels(self) -> np.ndarray:
+        """(N,) row-major pixel index of each point in an ``image_shape`` image."""
+        return self.rows * self.image_shape[1] + self.cols
 
     def in_mask(self, mask: np.ndarray) -> np.ndarray:
         """(M, 3) the points whose pixel is True in a (H, W) boolean mask (pixels outside the
-        mask's shape count as False, so a mask smaller than the intrinsics is safe)."""
+        mask's shape count as False, so a mask smaller than the intrinsics is safe).
+
+        A mask of the image's own shape is read through the flat pixel indices, computed once
+        for all the masks of a frame.
+        """
         m = np.asarray(mask, dtype=bool)
+        if m.shape == self.image_shape:
+            return self.points_cam[m.reshape(-1)[self.pixels]]
         h, w = m.shape
         ok = (self.rows < h) & (self.cols < w)
         hit = np.zeros(self.rows.shape, dtype=bool)
@@ -47,18 +61,30 @@ def _transform_rows(points: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     """(3, N) transformed coordinates, one row per axis: numpy is fastest on contiguous rows."""
     m = np.asarray(matrix, dtype=np.float64)
     p = np.asarray(points).reshape(-1, 3)
-    return m[:3, :3] @ p.T.astype(np.float64) + m[:3, 3:4]
+    xyz = m[:3, :3] @ p.T.astype(np.float64)
+    xyz += m[:3, 3:4]
+    return xyz
 
 
 def _project_rows(xyz: np.ndarray, k: Intrinsics, min_z_m: float) -> ProjectedPoints:
-    """Project (3, N) camera-frame coordinates; keep z > min_z_m and pixels inside the image."""
+    """Project (3, N) camera-frame coordinates; keep z > min_z_m and pixels inside the image.
+
+    Each test narrows the points the next one computes on (most of a scan is behind the camera
+    or beside the image), with the same per-point arithmetic as projecting them all.
+    """
     x, y, z = xyz
-    iz = np.where(z > min_z_m, 1.0 / np.maximum(z, min_z_m), np.nan)  # NaN fails every test
-    u = k.fx * x * iz + k.cx
-    v = k.fy * y * iz + k.cy
-    idx = np.flatnonzero((u >= 0) & (u < k.width) & (v >= 0) & (v < k.height))
+    idx = np.flatnonzero(z > min_z_m)
+    iz = 1.0 / z[idx]
+    u = k.fx * x[idx] * iz + k.cx
+    keep = (u >= 0) & (u < k.width)
+    idx, iz, u = idx[keep], iz[keep], u[keep]
+    v = k.fy * y[idx] * iz + k.cy
+    keep = (v >= 0) & (v < k.height)
+    idx, u, v = idx[keep], u[keep], v[keep]
     # u, v >= 0 here, so truncation is floor
-    return ProjectedPoints(xyz[:, idx].T, v[idx].astype(np.int64), u[idx].astype(np.int64))
+    return ProjectedPoints(
+        xyz[:, idx].T, v.astype(np.int64), u.astype(np.int64), (k.height, k.width)
+    )
 
 
 def project_points(
@@ -120,13 +146,19 @@ def depth_candidates(
     More than ``max_points`` valid pixels are thinned by ``regular_stride`` in row-major order.
     """
     d = np.asarray(depth)
-    idx = np.flatnonzero(np.asarray(mask, dtype=bool).ravel())  # row-major pixel indices
-    z = d.ravel()[idx].astype(np.float64)
-    with np.errstate(invalid="ignore"):
-        valid = np.isfinite(z) & (z > 0) & (z >= min_m) & (z <= max_m)
+    idx = np.flatnonzero(np.asarray(mask, dtype=bool).reshape(-1))  # row-major pixel indices
+    z = d.reshape(-1)[idx]
+    # float64 bounds compare exactly as on float64 depth; z >= min_m > 0 already excludes NaN,
+    # -inf and 0, and z <= max_m excludes +inf
+    lo, hi = np.float64(min_m), np.float64(max_m)
+    valid = (z >= lo) & (z <= hi) if min_m > 0 else (z > 0) & (z <= hi)
+    if not math.isfinite(max_m):
+        valid &= np.isfinite(z)
     idx, z = idx[valid], z[valid]
-    keep = regular_stride(z.size, max_points)
-    idx, z = idx[keep], z[keep]
+    if z.size > max_points:
+        keep = regular_stride(z.size, max_points)
+        idx, z = idx[keep], z[keep]
+    z = z.astype(np.float64)
     rows, cols = np.divmod(idx, d.shape[1])
     k = intrinsics
     x = (cols + 0.5 - k.cx) * z / k.fx

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from navpatch.shared.grid import Region
+from navpatch.shared.grid import Region, raster_keys
 from navpatch.shared.schemas import ExtendMode
 
 _EPS = 1e-9
@@ -53,17 +53,27 @@ def remove_region(
     xy: np.ndarray, resolution_m: float, closing_cells: int, margin_m: float
 ) -> Region:
     """REMOVE: rasterize, close with a ``closing_cells`` square, dilate by a ``margin_m`` disc."""
-    base = Region.from_points(xy, resolution_m)
-    if base.is_empty:
-        return base
+    cells = _cells(xy, resolution_m)
+    if cells.shape[1] == 0:
+        return Region.empty(resolution_m)
     radius = margin_m / resolution_m
     pad = closing_cells + math.ceil(radius) + 1
-    mask, i0, j0 = base.to_mask(pad)
+    i, j = cells
+    i0, j0 = int(i.min()) - pad, int(j.min()) - pad
+    mask = np.zeros((int(j.max()) + pad + 1 - j0, int(i.max()) + pad + 1 - i0), np.uint8)
+    mask[j - j0, i - i0] = 1
     square = np.ones((closing_cells, closing_cells), np.uint8)
     mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, square)
     if radius > 0:
         mask = cv2.dilate(mask, disc_kernel(radius))
     return Region.from_mask(mask, i0, j0, resolution_m)
+
+
+def _cells(xy: np.ndarray, resolution_m: float) -> np.ndarray:
+    """(2, N) lattice cells (i, j) of the finite ground points, duplicates kept."""
+    p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    p = p[np.isfinite(p).all(axis=1)]
+    return np.floor(p / resolution_m).astype(np.int64).T
 
 
 @dataclass(frozen=True)
@@ -87,24 +97,63 @@ def extend_frame(xy: np.ndarray, robot_xy: np.ndarray, robot_yaw: float) -> Exte
     return ExtendFrame(a, r_obj, u)
 
 
-def _raster(
-    lo: np.ndarray, hi: np.ndarray, resolution_m: float
-) -> tuple[int, int, np.ndarray, np.ndarray]:
-    """Lattice origin (i0, j0) and cell-centre coordinates (X, Y) of a raster covering a box."""
+def _box(lo: np.ndarray, hi: np.ndarray, resolution_m: float) -> tuple[int, int, int, int]:
+    """Lattice cells (i0, j0, i1, j1) of the raster covering the box [lo, hi]."""
     i0, j0 = (int(v) for v in np.floor(lo / resolution_m))
     i1, j1 = (int(v) for v in np.floor(hi / resolution_m))
-    xs = (np.arange(i0, i1 + 1) + 0.5) * resolution_m
-    ys = (np.arange(j0, j1 + 1) + 0.5) * resolution_m
-    gx, gy = np.meshgrid(xs, ys)  # [row, col] = cell (i0 + col, j0 + row)
-    return i0, j0, gx, gy
+    return i0, j0, i1, j1
+
+
+def _centres(a0: int, a1: int, resolution_m: float) -> np.ndarray:
+    """Cell-centre coordinates of lattice indices a0..a1 along one axis."""
+    return (np.arange(a0, a1 + 1) + 0.5) * resolution_m
+
+
+def _disc(c: np.ndarray, radius_m: float, resolution_m: float) -> tuple[np.ndarray, int, int]:
+    """[i - i0, j - j0] raster of the cells whose centre is within ``radius_m`` of ``c``."""
+    i0, j0, i1, j1 = _box(c - radius_m, c + radius_m, resolution_m)
+    dx2 = (_centres(i0, i1, resolution_m) - c[0]) ** 2
+    dy2 = (_centres(j0, j1, resolution_m) - c[1]) ** 2
+    return dx2[:, None] + dy2[None, :] <= radius_m * radius_m + _EPS, i0, j0
+
+
+def _rectangle(
+    c: np.ndarray, u: np.ndarray, half_along_m: float, half_across_m: float, resolution_m: float
+) -> tuple[np.ndarray, int, int]:
+    """[i - i0, j - j0] raster of the cells whose centre lies in the rectangle centred at ``c``
+    with axes u and u-perp."""
+    v = np.array([-u[1], u[0]])
+    corners = np.array(
+        [c + sa * half_along_m * u + sv * half_across_m * v for sa in (-1, 1) for sv in (-1, 1)]
+    )
+    i0, j0, i1, j1 = _box(corners.min(axis=0), corners.max(axis=0), resolution_m)
+    dx = (_centres(i0, i1, resolution_m) - c[0])[:, None]
+    dy = (_centres(j0, j1, resolution_m) - c[1])[None, :]
+    along = np.abs(dx * u[0] + dy * u[1])
+    across = np.abs(dx * v[0] + dy * v[1])
+    return (along <= half_along_m + _EPS) & (across <= half_across_m + _EPS), i0, j0
+
+
+def _region(shape: tuple[np.ndarray, int, int], cells: np.ndarray, resolution_m: float) -> Region:
+    """The cells of a ``[i - i0, j - j0]`` shape raster joined with (2, N) extra cells, built on
+    one raster covering both, so that the region needs no sort or merge."""
+    inside, si, sj = shape
+    if cells.shape[1] == 0:
+        return Region.from_sorted_keys(raster_keys(inside, si, sj), resolution_m)
+    i, j = cells
+    i0, j0 = min(si, int(i.min())), min(sj, int(j.min()))
+    i1 = max(si + inside.shape[0], int(i.max()) + 1)
+    j1 = max(sj + inside.shape[1], int(j.max()) + 1)
+    raster = np.zeros((i1 - i0, j1 - j0), dtype=bool)
+    raster[si - i0 : si - i0 + inside.shape[0], sj - j0 : sj - j0 + inside.shape[1]] = inside
+    raster[i - i0, j - j0] = True
+    return Region.from_sorted_keys(raster_keys(raster, i0, j0), resolution_m)
 
 
 def disc_region(center: np.ndarray, radius_m: float, resolution_m: float) -> Region:
     """Cells whose centre is within ``radius_m`` of ``center``."""
-    c = np.asarray(center, dtype=np.float64)
-    i0, j0, gx, gy = _raster(c - radius_m, c + radius_m, resolution_m)
-    inside = (gx - c[0]) ** 2 + (gy - c[1]) ** 2 <= radius_m * radius_m + _EPS
-    return Region.from_mask(inside, i0, j0, resolution_m)
+    inside, i0, j0 = _disc(np.asarray(center, dtype=np.float64), radius_m, resolution_m)
+    return Region.from_sorted_keys(raster_keys(inside, i0, j0), resolution_m)
 
 
 def rectangle_region(
@@ -117,16 +166,8 @@ def rectangle_region(
     """Cells whose centre lies in the rectangle centred at ``center`` with axes u and u-perp."""
     c = np.asarray(center, dtype=np.float64)
     u = np.asarray(u, dtype=np.float64)
-    v = np.array([-u[1], u[0]])
-    corners = np.array(
-        [c + sa * half_along_m * u + sv * half_across_m * v for sa in (-1, 1) for sv in (-1, 1)]
-    )
-    i0, j0, gx, gy = _raster(corners.min(axis=0), corners.max(axis=0), resolution_m)
-    dx, dy = gx - c[0], gy - c[1]
-    along = np.abs(dx * u[0] + dy * u[1])
-    across = np.abs(dx * v[0] + dy * v[1])
-    inside = (along <= half_along_m + _EPS) & (across <= half_across_m + _EPS)
-    return Region.from_mask(inside, i0, j0, resolution_m)
+    inside, i0, j0 = _rectangle(c, u, half_along_m, half_across_m, resolution_m)
+    return Region.from_sorted_keys(raster_keys(inside, i0, j0), resolution_m)
 
 
 def extend_region(
@@ -149,11 +190,11 @@ def extend_region(
     width = max(f.r_obj_m, half_cell)
     mode = ExtendMode(mode)
     if mode is ExtendMode.AROUND:
-        shape = disc_region(f.anchor, f.r_obj_m + extent_m, resolution_m)
+        shape = _disc(f.anchor, f.r_obj_m + extent_m, resolution_m)
     elif mode is ExtendMode.ACROSS:
-        shape = rectangle_region(f.anchor, f.u, width, f.r_obj_m + extent_m, resolution_m)
+        shape = _rectangle(f.anchor, f.u, width, f.r_obj_m + extent_m, resolution_m)
     else:
         center = f.anchor + (f.r_obj_m + 0.5 * extent_m) * f.u
-        shape = rectangle_region(center, f.u, max(0.5 * extent_m, half_cell), width, resolution_m)
-    footprint = add_region(np.vstack([xy, f.anchor[None, :]]), resolution_m)
-    return shape.union(footprint)
+        shape = _rectangle(center, f.u, max(0.5 * extent_m, half_cell), width, resolution_m)
+    footprint = _cells(np.vstack([xy, f.anchor[None, :]]), resolution_m)
+    return _region(shape, footprint, resolution_m)

@@ -9,7 +9,6 @@ import asyncio
 import math
 
 import numpy as np
-import pytest
 from badinput import corrupt, garbage, nd, with_version, wrong_schema
 
 from navpatch.nodes import build_node

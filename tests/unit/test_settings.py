@@ -1,0 +1,54 @@
+"""Settings: SPEC defaults, YAML file, environment precedence, unknown keys refused."""
+
+import json
+
+import pytest
+from pydantic import ValidationError
+
+from navpatch.settings import effective_config, load_settings
+
+
+def test_defaults_are_specs_numbers():
+    s = load_settings()
+    assert s.vlm.period_s == 5.0 and s.vlm.confidence_threshold == 0.65
+    assert s.geometry.cluster_distance_m == 0.12 and s.geometry.q_min == 0.40
+    assert s.geometry.border_band_px == 8 and s.geometry.n_ref_lidar == 16
+    assert (s.geometry.extent_small_m, s.geometry.extent_medium_m, s.geometry.extent_large_m) == (
+        0.30,
+        0.80,
+        1.50,
+    )
+    assert s.patches.evidence_window_s == 1.5 and s.patches.evidence_spacing_s == 0.20
+    assert s.patches.commit_evidence == 1.0 and s.patches.lifetime_s == 20.0
+    assert (s.patches.replace_centroid_m, s.patches.replace_area_ratio, s.patches.replace_iou) == (
+        0.20,
+        0.50,
+        0.35,
+    )
+    assert s.fusion.publish_rate_hz == 5.0 and s.fusion.inflation_radius_m == 0.05
+
+
+def test_yaml_then_environment(tmp_path, monkeypatch):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("patches:\n  strategy: frame-wise\n  lifetime_s: 12\nrobot_id: r7\n")
+    s = load_settings(cfg)
+    assert (s.patches.strategy, s.patches.lifetime_s, s.robot_id) == ("frame-wise", 12, "r7")
+    monkeypatch.setenv("NAVPATCH_PATCHES__STRATEGY", "temporal-only")
+    monkeypatch.setenv("NAVPATCH_ZENOH__CONNECT", '["tcp/127.0.0.1:9000"]')
+    s = load_settings(cfg)
+    assert s.patches.strategy == "temporal-only" and s.patches.lifetime_s == 12
+    assert s.zenoh.connect == ["tcp/127.0.0.1:9000"]
+    assert json.loads(effective_config(s))["patches"]["strategy"] == "temporal-only"
+
+
+def test_unknown_keys_and_bad_values_are_errors(tmp_path):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("geometry:\n  cluster_distanse_m: 0.2\n")
+    with pytest.raises(ValidationError, match="cluster_distanse_m"):
+        load_settings(cfg)
+    cfg.write_text("patches:\n  strategy: best\n")
+    with pytest.raises(ValidationError, match="navpatch"):
+        load_settings(cfg)
+    cfg.write_text("- a list\n")
+    with pytest.raises(ValueError, match="mapping"):
+        load_settings(cfg)
