@@ -109,9 +109,12 @@ async def _measure(bus: Bus, keys: Keys, frame, trials: int, settle) -> list[flo
                 pubs[key].put(encode(_stamped(msg, stamp)))
             payload = encode(_stamped(dets, stamp, image_seq=seq))
             done[seq] = asyncio.Event()
-            await asyncio.sleep(0)  # let the sensors go first on the in-process bus
+            # the sensors are taken in first, as on a robot where they stream continuously:
+            # the sample is the detection's own path, not the queue of sensor decoding ahead
             if isinstance(bus, InprocBus):
                 await bus.drain()
+            else:
+                await asyncio.sleep(0.03)
             t0 = time.perf_counter()
             det_pub.put(payload)
             if isinstance(bus, InprocBus):

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -78,21 +79,32 @@ class _Voxels:
     keys: np.ndarray  # (M,) voxel keys, ascending, on a grid padded by two voxels on each side
     dims: tuple[int, int, int]  # padded grid size
 
+    @cached_property
+    def rep(self) -> np.ndarray:
+        """(M,) point index of each voxel's representative."""
+        return self.order[self.start]
+
+    @cached_property
+    def _grid(self) -> np.ndarray | None:
+        """Voxel id of each cell of the padded grid (-1: empty), when the grid is small."""
+        d0, d1, d2 = self.dims
+        if d0 * d1 * d2 > _DENSE_CELLS_PER_VOXEL * self.keys.size:
+            return None
+        grid = np.full(d0 * d1 * d2, -1, dtype=np.int32)
+        grid[self.keys] = np.arange(self.keys.size, dtype=np.int32)
+        return grid
+
     def lookup(self, src: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(a, b): voxel pairs with b the voxel at ``offset`` from voxel a in ``src``, if any."""
         _, d1, d2 = self.dims
-        q = self.keys[src][:, None] + ((offsets[:, 0] * d1 + offsets[:, 1]) * d2 + offsets[:, 2])
-        m = self.keys.size
-        total = self.dims[0] * d1 * d2
-        if total <= _DENSE_CELLS_PER_VOXEL * m:
-            grid = np.full(total, -1, dtype=np.int32)
-            grid[self.keys] = np.arange(m, dtype=np.int32)
-            found = grid[q]
+        q = self.keys[src][:, None] + offsets @ np.array([d1 * d2, d2, 1])
+        if self._grid is not None:
+            found = self._grid[q]
         else:
-            pos = np.minimum(np.searchsorted(self.keys, q), m - 1)
+            pos = np.minimum(np.searchsorted(self.keys, q), self.keys.size - 1)
             found = np.where(self.keys[pos] == q, pos, -1)
         a, k = np.nonzero(found >= 0)
-        return src[a], found[a, k].astype(np.int64)
+        return src[a], found[a, k]
 
 
 def _voxelize(pt: np.ndarray, side: float) -> _Voxels:
@@ -103,7 +115,7 @@ def _voxelize(pt: np.ndarray, side: float) -> _Voxels:
     offset = scaled - vox - 0.5  # position in the voxel relative to its centre, in sides
     ivox = vox.astype(np.int64)
     ivox -= ivox.min(axis=1, keepdims=True) - 2
-    d0, d1, d2 = (int(v) + 3 for v in ivox.max(axis=1))
+    d0, d1, d2 = (ivox.max(axis=1) + 3).tolist()
     keys = (ivox[0] * d1 + ivox[1]) * d2 + ivox[2]
     if d0 * d1 * d2 < _EXACT_FLOAT_KEY:
         # squared distance to the centre is < 0.75, scaled below 0.5: within a voxel, nearest first
@@ -111,19 +123,18 @@ def _voxelize(pt: np.ndarray, side: float) -> _Voxels:
     else:
         order = np.argsort(keys, kind="stable")
     sk = keys[order]
-    starts = np.ones(n, dtype=bool)
-    np.not_equal(sk[1:], sk[:-1], out=starts[1:])
-    start = np.flatnonzero(starts)
-    size = np.diff(start, append=n)
-    return _Voxels(order, start, size, sk[start], (d0, d1, d2))
+    cut = np.ones(n + 1, dtype=bool)  # where a voxel starts, and the end
+    np.not_equal(sk[1:], sk[:-1], out=cut[1:n])
+    edge = np.flatnonzero(cut)
+    start = edge[:-1]
+    return _Voxels(order, start, edge[1:] - start, sk[start], (d0, d1, d2))
 
 
 def _linked_pairs(
     pt: np.ndarray, v: _Voxels, a: np.ndarray, b: np.ndarray, d2: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """The voxel pairs (a, b) that hold at least one pair of points within the distance."""
-    ra, rb = v.order[v.start[a]], v.order[v.start[b]]
-    diff = pt[:, ra] - pt[:, rb]
+    diff = pt[:, v.rep[a]] - pt[:, v.rep[b]]
     near = (diff * diff).sum(axis=0) <= d2
     unsure = ~near & ((v.size[a] > 1) | (v.size[b] > 1))
     if not unsure.any():
@@ -160,8 +171,7 @@ def connected_clusters(points: np.ndarray, distance_m: float) -> np.ndarray:
     d2 = distance_m * distance_m
     # 2. neighbouring voxels linked through their representatives
     a, b = v.lookup(np.arange(m), _ADJACENT)
-    ra, rb = v.order[v.start[a]], v.order[v.start[b]]
-    diff = pt[:, ra] - pt[:, rb]
+    diff = pt[:, v.rep[a]] - pt[:, v.rep[b]]
     near = (diff * diff).sum(axis=0) <= d2
     labels = components(m, a[near], b[near])
     if not labels.any():
@@ -176,7 +186,8 @@ def connected_clusters(points: np.ndarray, distance_m: float) -> np.ndarray:
     a, b = _linked_pairs(pt, v, a[across], b[across], d2)
     if a.size:
         labels = components(m, labels[a], labels[b])[labels]
-    rank = np.unique(labels, return_inverse=True)[1].reshape(-1)
+    # roots are each component's lowest voxel, so counting roots ranks them by voxel key
+    rank = (np.cumsum(labels == np.arange(m)) - 1)[labels]
     out = np.empty(n, dtype=np.int64)
     out[v.order] = np.repeat(rank, v.size)
     return out

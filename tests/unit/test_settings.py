@@ -52,3 +52,10 @@ def test_unknown_keys_and_bad_values_are_errors(tmp_path):
     cfg.write_text("- a list\n")
     with pytest.raises(ValueError, match="mapping"):
         load_settings(cfg)
+
+
+def test_the_example_deployment_config_loads():
+    from pathlib import Path
+
+    s = load_settings(Path(__file__).parents[2] / "deploy" / "navpatch.example.yaml")
+    assert s.patches.strategy == "navpatch" and s.zenoh.mode == "client"
