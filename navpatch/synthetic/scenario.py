@@ -38,7 +38,8 @@ from navpatch.shared.messages import DepthImage, LidarScan, Pose, RgbImage
 from navpatch.shared.schemas import Action, ExtendMode, ExtentLevel, Transform
 
 from .sensors import Camera, Lidar
-from .world import Box, Cylinder, Move, Room, World, WorldObject
+from .shapes import Box, Cylinder
+from .world import Move, Room, World, WorldObject
 
 CONE_ID, CURTAIN_ID, CABLE_ID, BOX_ID = 1, 2, 3, 4
 

@@ -26,7 +26,8 @@ from navpatch.synthetic.scenario import (
     build_world,
 )
 from navpatch.synthetic.sensors import Camera, Lidar
-from navpatch.synthetic.world import FLOOR, ROOM, Box, Cylinder, Move, Room, World, WorldObject
+from navpatch.synthetic.shapes import Box, Cylinder
+from navpatch.synthetic.world import FLOOR, ROOM, Move, Room, World, WorldObject
 
 BORDER_PX = 8  # SPEC's image-border band
 
