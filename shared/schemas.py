@@ -143,6 +143,8 @@ class Transform(Model):
         n = math.sqrt(sum(c * c for c in q))
         if not 0.9 < n < 1.1:
             raise ValueError(f"rotation must be a unit quaternion, norm is {n:.3f}")
+        if abs(n - 1.0) < 1e-9:  # already unit: keep the exact value (decode == encode)
+            return tuple(q)
         return tuple(c / n for c in q)
 
     def matrix(self) -> np.ndarray:

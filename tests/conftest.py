@@ -1,8 +1,16 @@
 """Shared fixtures: the synthetic scenario's frames and a configuration for its scripted run."""
 
+import os
+
 import pytest
+from hypothesis import settings
 
 from navpatch.replay import prepare
+
+# CI runs the property tests on a fixed seed so a red run is reproducible; locally they explore.
+settings.register_profile("ci", derandomize=True, print_blob=True)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 
 @pytest.fixture(scope="session")
