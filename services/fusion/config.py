@@ -20,6 +20,13 @@ class FusionConfig(BaseModel):
     publish_rate_hz: float = Field(
         5.0, gt=0, description="Hz; how often the corrected costmap is published (SPEC: 5 Hz)."
     )
+    apply_patches: bool = Field(
+        True,
+        description=(
+            "overlay the active patches; False gives the geometric-only baseline (NavPatch off) "
+            "while everything else, the 5 Hz schedule included, stays the same (ours)."
+        ),
+    )
     inflation_radius_m: float = Field(
         0.05,
         ge=0,

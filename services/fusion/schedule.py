@@ -143,7 +143,7 @@ class FusionSchedule:
             del self._sets[:i]  # older sets can never be the newest <= a later tick
         if current is self._applied and failsafe == self._applied_failsafe and not failsafe:
             return
-        patches = [] if current is None else current.patches
+        patches = [] if current is None or not self.core.config.apply_patches else current.patches
         if failsafe:
             patches = [p for p in patches if p.action is not Action.REMOVE and p.expires_at > tick]
         self.core.set_patches([(p.action, p.region.to_region()) for p in patches])
