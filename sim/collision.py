@@ -1,0 +1,200 @@
+"""Exact 2D contact geometry of the robot footprint, for SPEC's collision and curtain rules.
+
+SPEC counts a collision when the footprint touches a hard obstacle, an ADD object or the
+ground-truth keep-out zone of an EXTEND object, and asks that a route with a curtain pass through
+it. Both are questions about shapes in the map frame, answered here with closed-form geometry
+instead of a raster, so that contact is exact to floating point (a 1 cm overlap counts, a 1 cm
+gap does not):
+
+* shapes are simple polygons, ``(N, 2)`` vertex arrays in either winding (convex or not: a
+  BEHIND keep-out zone joined with the object footprint need not be convex), or ``Disc``s (an
+  AROUND keep-out zone, a traffic cone's base);
+* the distance between two polygons is 0 when they touch or overlap (an edge of one properly
+  crosses an edge of the other, or a vertex of one lies inside the other); otherwise it is the
+  smallest vertex-to-edge distance, which is where two disjoint polygons come closest;
+* a polygon and a disc: the distance from the centre to the polygon (0 inside), less the radius.
+
+Everything is vectorised over vertex and edge pairs; no clock, no world model.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+CONTACT_TOLERANCE_M = 1e-9
+"""m; distances at or below this are contact (absorbs floating-point rounding only)."""
+
+
+@dataclass(frozen=True)
+class Disc:
+    """A disc in the map frame: centre (x, y) and radius, metres."""
+
+    x: float
+    y: float
+    radius: float
+
+
+Shape = np.ndarray | Disc
+Shapes = Mapping[Any, Shape] | Sequence[Shape]
+
+
+def footprint_polygon(
+    x: float, y: float, yaw: float, length: float = 0.74, width: float = 0.5
+) -> np.ndarray:
+    """The (4, 2) counter-clockwise corners of a rectangle centred at (x, y), heading ``yaw``."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    hl, hw = 0.5 * length, 0.5 * width
+    local = np.array([[hl, -hw], [hl, hw], [-hl, hw], [-hl, -hw]])
+    rot = np.array([[c, -s], [s, c]])
+    return local @ rot.T + np.array([x, y])
+
+
+def as_polygon(vertices: np.ndarray) -> np.ndarray:
+    """(N, 2) float vertices without a repeated closing vertex; at least 3 are required."""
+    p = np.asarray(vertices, dtype=np.float64).reshape(-1, 2)
+    if len(p) > 1 and np.array_equal(p[0], p[-1]):
+        p = p[:-1]
+    if len(p) < 3 or not np.isfinite(p).all():
+        raise ValueError(f"a polygon needs at least 3 finite vertices, got {len(p)}")
+    return p
+
+
+def points_in_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
+    """Whether each point lies strictly inside the polygon (even-odd rule; the boundary is
+    ambiguous here, which the distance functions cover by measuring it)."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    a = as_polygon(polygon)
+    b = np.roll(a, -1, axis=0)
+    px, py = pts[:, 0:1], pts[:, 1:2]
+    straddles = (a[:, 1] > py) != (b[:, 1] > py)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x_cross = a[:, 0] + (py - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
+    crossings = straddles & (px < x_cross)
+    return (np.count_nonzero(crossings, axis=1) % 2) == 1
+
+
+def _point_segment_distances(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(P, S) distances from each point to each segment a[s]-b[s]."""
+    d = b - a
+    len2 = np.einsum("ij,ij->i", d, d)
+    rel = points[:, None, :] - a[None, :, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(len2 > 0, np.einsum("psk,sk->ps", rel, d) / len2, 0.0)
+    t = np.clip(t, 0.0, 1.0)
+    closest = a[None, :, :] + t[..., None] * d[None, :, :]
+    return np.linalg.norm(points[:, None, :] - closest, axis=2)
+
+
+def _edges_cross(p: np.ndarray, q: np.ndarray) -> bool:
+    """Whether an edge of p properly crosses an edge of q (interiors cross at one point)."""
+    a, b = p, np.roll(p, -1, axis=0)
+    c, d = q, np.roll(q, -1, axis=0)
+
+    def orient(u, v, w):  # sign of the turn u -> v -> w, broadcast over edge pairs
+        return (v[..., 0] - u[..., 0]) * (w[..., 1] - u[..., 1]) - (v[..., 1] - u[..., 1]) * (
+            w[..., 0] - u[..., 0]
+        )
+
+    a, b = a[:, None, :], b[:, None, :]
+    c, d = c[None, :, :], d[None, :, :]
+    o1, o2 = orient(a, b, c), orient(a, b, d)
+    o3, o4 = orient(c, d, a), orient(c, d, b)
+    return bool(np.any((o1 * o2 < 0) & (o3 * o4 < 0)))
+
+
+def point_polygon_distance(point: np.ndarray, polygon: np.ndarray) -> float:
+    """m from a point to a polygon's area (0 inside or on the boundary)."""
+    p = as_polygon(polygon)
+    pt = np.asarray(point, dtype=np.float64).reshape(1, 2)
+    if points_in_polygon(pt, p)[0]:
+        return 0.0
+    return float(_point_segment_distances(pt, p, np.roll(p, -1, axis=0)).min())
+
+
+def polygon_distance(p: np.ndarray, q: np.ndarray) -> float:
+    """m between two polygons' areas: 0 when they touch or overlap."""
+    p, q = as_polygon(p), as_polygon(q)
+    if _edges_cross(p, q) or points_in_polygon(p, q).any() or points_in_polygon(q, p).any():
+        return 0.0
+    d_pq = _point_segment_distances(p, q, np.roll(q, -1, axis=0)).min()
+    d_qp = _point_segment_distances(q, p, np.roll(p, -1, axis=0)).min()
+    return float(min(d_pq, d_qp))
+
+
+def polygon_disc_distance(polygon: np.ndarray, disc: Disc) -> float:
+    """m between a polygon's area and a disc: 0 when they touch or overlap."""
+    return max(0.0, point_polygon_distance((disc.x, disc.y), polygon) - disc.radius)
+
+
+def shape_distance(polygon: np.ndarray, shape: Shape) -> float:
+    """m between a polygon and a polygon or a disc."""
+    if isinstance(shape, Disc):
+        return polygon_disc_distance(polygon, shape)
+    return polygon_distance(polygon, shape)
+
+
+def polygons_intersect(p: np.ndarray, q: np.ndarray, tol_m: float = CONTACT_TOLERANCE_M) -> bool:
+    """Whether two polygons touch or overlap."""
+    return polygon_distance(p, q) <= tol_m
+
+
+def polygon_intersects_disc(
+    polygon: np.ndarray, disc: Disc, tol_m: float = CONTACT_TOLERANCE_M
+) -> bool:
+    """Whether a polygon touches or overlaps a disc."""
+    return polygon_disc_distance(polygon, disc) <= tol_m
+
+
+def _items(shapes: Shapes | None) -> list[tuple[Any, Shape]]:
+    if shapes is None:
+        return []
+    if isinstance(shapes, Mapping):
+        return list(shapes.items())
+    return list(enumerate(shapes))
+
+
+def check(
+    footprint: np.ndarray,
+    hard_polygons: Shapes | None = None,
+    keepout_shapes: Shapes | None = None,
+    passable_polygons: Shapes | None = None,
+    tol_m: float = CONTACT_TOLERANCE_M,
+) -> dict[str, Any]:
+    """What the footprint touches, per SPEC's collision rule.
+
+    ``hard_polygons``: hard obstacles and ADD objects; ``keepout_shapes``: the ground-truth
+    keep-out zones of EXTEND objects; ``passable_polygons``: objects the robot may and, on a
+    curtain route, must pass through. Each is a mapping from an object id to its shape, or a
+    sequence (ids are then the indices). Returns ``collision`` (a hard hit or a keep-out
+    violation), ``hard_collision`` and ``hard_hits``, ``keepout_violation`` and
+    ``keepout_hits``, ``passable_overlaps`` (ids), and ``min_hard_clearance_m`` (inf when there
+    is no hard obstacle).
+    """
+    fp = as_polygon(footprint)
+
+    def hits(shapes: Shapes | None) -> tuple[list[Any], float]:
+        found, nearest = [], math.inf
+        for key, shape in _items(shapes):
+            d = shape_distance(fp, shape)
+            nearest = min(nearest, d)
+            if d <= tol_m:
+                found.append(key)
+        return found, nearest
+
+    hard, clearance = hits(hard_polygons)
+    keepout, _ = hits(keepout_shapes)
+    passable, _ = hits(passable_polygons)
+    return {
+        "collision": bool(hard or keepout),
+        "hard_collision": bool(hard),
+        "hard_hits": hard,
+        "keepout_violation": bool(keepout),
+        "keepout_hits": keepout,
+        "passable_overlaps": passable,
+        "min_hard_clearance_m": clearance,
+    }
