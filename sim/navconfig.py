@@ -69,7 +69,7 @@ class NavConfig(BaseModel):
         ),
     )
     inscribed_cost: float = Field(
-        50.0, gt=0, description="cost per cell length of an INSCRIBED 253 cell (ours)."
+        50.0, gt=0, description="cost per cell length of an INSCRIBED 253 cell, not 1 (ours)."
     )
     unknown_is_obstacle: bool = Field(
         True, description="UNKNOWN 255 is impassable, as Nav2 with allow_unknown false (ours)."
@@ -142,6 +142,24 @@ class NavConfig(BaseModel):
         ),
     )
 
+    guard_horizon_s: float = Field(
+        0.8,
+        ge=0,
+        description=(
+            "s; the footprint guard predicts each command's arc this far and slows or stops "
+            "the robot rather than drive the footprint into an obstacle cell; 0 turns it off "
+            "(ours; TEB and DWB check the footprint the same way)."
+        ),
+    )
+    guard_margin_m: float = Field(
+        0.0,
+        ge=0,
+        description=(
+            "m the guard pads the footprint by on every side (ours: none, since obstacle cells "
+            "already cover the whole 0.05 m cell an obstacle touches)."
+        ),
+    )
+
     # controller ------------------------------------------------------------------------------
     replan_period_s: float = Field(
         1.0,
@@ -154,11 +172,6 @@ class NavConfig(BaseModel):
     retry_period_s: float = Field(
         0.5, gt=0, description="s between planning attempts while no path exists (ours)."
     )
-
-    @property
-    def circumscribed_radius_m(self) -> float:
-        """m, half the footprint's diagonal: the reach of its corners when turning in place."""
-        return 0.5 * math.hypot(self.footprint_length_m, self.footprint_width_m)
 
     @model_validator(mode="after")
     def _consistent(self) -> NavConfig:

@@ -67,8 +67,8 @@ def obstacle_mask(data: np.ndarray, config: NavConfig) -> np.ndarray:
 
 def traversal_costs(data: np.ndarray, resolution_m: float, config: NavConfig) -> np.ndarray:
     """Cost per cell length of moving the robot centre through each cell; inf is impassable."""
-    table = cell_cost_table(config)
-    costs = table[np.asarray(data, dtype=np.uint8)]
+    table, data = cell_cost_table(config), np.asarray(data, dtype=np.uint8)
+    costs = table[data]
     free = np.isfinite(table).astype(np.uint8)[data]
     if free.all():
         return costs
@@ -95,6 +95,7 @@ class TraversalMap:
     grid: GridSpec
     data: np.ndarray
     costs: np.ndarray
+    obstacle: np.ndarray  # the cells the footprint may not touch (LETHAL, UNKNOWN)
     _mcp: dict = field(default_factory=dict, repr=False)
 
     def full_mcp(self) -> MCP_Geometric:
@@ -174,7 +175,9 @@ class GlobalPlanner:
         if not self.stats.cached_costs:
             data = costmap.data.copy()
             costs = traversal_costs(data, costmap.grid.resolution_m, self.config)
-            self._cache_key, self._cache = key, TraversalMap(costmap.grid, data, costs)
+            obstacle = obstacle_mask(data, self.config)
+            self._cache_key = key
+            self._cache = TraversalMap(costmap.grid, data, costs, obstacle)
         return self._cache
 
     def plan(self, costmap: Costmap, start_xy, goal_xy) -> np.ndarray | None:
@@ -213,13 +216,8 @@ class GlobalPlanner:
             return None
         cells = shortcut(cells, tm.costs, int(cfg.shortcut_max_m / grid.resolution_m))
         cells = np.concatenate([head[:-1], cells]) if len(head) else cells
-        res = grid.resolution_m
-        world = np.column_stack(
-            [
-                grid.origin_x_m + (cells[:, 1] + 0.5) * res,
-                grid.origin_y_m + (cells[:, 0] + 0.5) * res,
-            ]
-        )
+        origin = np.array([grid.origin_x_m, grid.origin_y_m])
+        world = origin + (cells[:, ::-1] + 0.5) * grid.resolution_m  # (row, col) -> (x, y)
         world[0] = start_xy
         if not snapped:
             world[-1] = goal_xy
@@ -244,19 +242,14 @@ class GlobalPlanner:
             )
             if coarse is None:
                 return None  # no coarse path: provably no fine path
-            cells = self._corridor_search(tm, coarse, start, goal)
-            if cells is not None:
-                return cells
+            window, r0, c0 = self._corridor_window(tm, coarse)
+            local = _search(
+                MCP_Geometric(window), (start[0] - r0, start[1] - c0), (goal[0] - r0, goal[1] - c0)
+            )
+            if local is not None:
+                return local + np.array([r0, c0])
             self.stats.fallback_full_search = True
         return _search(tm.full_mcp(), start, goal)
-
-    def _corridor_search(self, tm: TraversalMap, coarse: np.ndarray, start, goal):
-        """Fine search inside the dilated coarse path, cropped to its bounding box."""
-        window, r0, c0 = self._corridor_window(tm, coarse)
-        local = _search(
-            MCP_Geometric(window), (start[0] - r0, start[1] - c0), (goal[0] - r0, goal[1] - c0)
-        )
-        return None if local is None else local + np.array([r0, c0])
 
     def _corridor_window(self, tm: TraversalMap, blocks: np.ndarray):
         """Costs inside the dilated coarse blocks (inf elsewhere), cropped to their box."""
@@ -282,8 +275,7 @@ class GlobalPlanner:
         free = np.isfinite(tm.costs[r0:r1, c0:c1])
         if not free.any():
             return None
-        obstacle = obstacle_mask(tm.data[r0:r1, c0:c1], self.config)
-        window = np.where(obstacle, self.config.escape_obstacle_cost, 1.0)
+        window = np.where(tm.obstacle[r0:r1, c0:c1], self.config.escape_obstacle_cost, 1.0)
         ends = np.argwhere(free)
         mcp = MCP_Geometric(window)
         cumulative, _ = mcp.find_costs([(start[0] - r0, start[1] - c0)], ends, find_all_ends=False)
@@ -309,18 +301,15 @@ class GlobalPlanner:
         path = np.asarray(path, dtype=np.float64).reshape(-1, 2)
         if len(path) < 2:
             return False
-        seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
-        s = np.concatenate([[0.0], np.cumsum(seg)])
-        samples = np.arange(0.0, s[-1] + 1e-9, 0.5 * costmap.grid.resolution_m)
+        tm = self.traversal(costmap)
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+        samples = np.arange(0.0, s[-1] + 1e-9, 0.5 * tm.grid.resolution_m)
         pts = np.column_stack(
             [np.interp(samples, s, path[:, 0]), np.interp(samples, s, path[:, 1])]
         )
-        rows, cols = costmap.grid.world_to_cell(pts)
-        inside = (
-            (rows >= 0) & (rows < costmap.grid.height) & (cols >= 0) & (cols < costmap.grid.width)
-        )
-        hit = obstacle_mask(costmap.data[rows[inside], cols[inside]], self.config)
-        return bool(hit.any())
+        rows, cols = tm.grid.world_to_cell(pts)
+        inside = (rows >= 0) & (rows < tm.grid.height) & (cols >= 0) & (cols < tm.grid.width)
+        return bool(tm.obstacle[rows[inside], cols[inside]].any())
 
 
 def plan(costmap: Costmap, start_xy, goal_xy, config: NavConfig | None = None):

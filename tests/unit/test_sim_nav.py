@@ -19,7 +19,7 @@ from navpatch.sim.collision import (
     polygon_distance,
     polygons_intersect,
 )
-from navpatch.sim.follower import NavigationController, NavStatus, PurePursuit
+from navpatch.sim.follower import FootprintGuard, NavigationController, NavStatus, PurePursuit
 from navpatch.sim.navconfig import NavConfig
 from navpatch.sim.planner import GlobalPlanner, plan, traversal_costs
 from navpatch.sim.robot import Robot
@@ -91,7 +91,6 @@ def test_crossing_nested_and_concave_polygons():
     assert polygon_distance(fp, box(-2.0, -2.0, 2.0, 2.0)) == 0.0  # footprint inside
     # an L whose notch holds the footprint 5 cm clear of both arms (bounding boxes overlap)
     ell = np.array([[-1, -1], [1.5, -1], [1.5, -0.30], [0.42, -0.30], [0.42, 1.0], [-1, 1.0]])
-    ell = ell + np.array([0.0, 0.0])
     fp_in_notch = footprint_polygon(0.9, 0.25, 0.0)  # x 0.53..1.27, y 0.0..0.5
     assert polygon_distance(fp_in_notch, ell) == pytest.approx(min(0.53 - 0.42, 0.0 + 0.30))
 
@@ -166,6 +165,15 @@ def test_path_goes_through_the_gap_and_none_when_it_is_lethal():
     assert plan(costmap(wall_map([])), (3.5, 1.0), (3.5, 4.0)) is None
 
 
+def test_plan_on_a_grid_with_an_offset_origin():
+    # the same wall, its grid's corner at (-3, 2): the 1 m gap spans x -2.5..-1.5 m
+    grid = GridSpec("map", RES, -3.0, 2.0, 100, 100)
+    cm = Costmap(stamp=0.0, frame_id="map", seq=0, grid=grid, data=wall_map([(10, 30)]))
+    pts = dense(plan(cm, (0.5, 3.0), (0.5, 6.0)))
+    crossing = pts[np.abs(pts[:, 1] - 4.5) < 0.1]
+    assert crossing[:, 0].min() >= -2.25 and crossing[:, 0].max() <= -1.75
+
+
 @pytest.mark.parametrize(("width_cells", "passable"), [(8, False), (10, False), (11, True)])
 def test_footprint_dilation_refuses_gaps_narrower_than_the_robot(width_cells, passable):
     # 0.40 m and 0.50 m gaps are too narrow for the 0.50 m wide robot; 0.55 m fits
@@ -233,7 +241,7 @@ def run_follower(path, pose, seconds=30.0):
 
 @pytest.mark.parametrize(
     ("path", "max_deviation_m"),
-    [([(0.0, 0.0), (5.0, 0.0)], 0.01), ([(0.0, 0.0), (4.0, 0.0), (4.0, 4.0)], 0.3)],
+    [([(0.0, 0.0), (5.0, 0.0)], 0.01), ([(0.0, 0.0), (4.0, 0.0), (4.0, 4.0)], 0.2)],
 )
 def test_follower_reaches_the_goal_within_the_speed_limit(path, max_deviation_m):
     trace, _ = run_follower(path, (0.0, 0.0, 0.0))
@@ -274,6 +282,42 @@ def test_controller_replans_around_a_new_obstacle_and_reaches_the_goal():
         t += DT
     assert nav.status is NavStatus.REACHED
     assert nav.n_plans > plans_before  # the new costmap content made it replan
+
+
+@pytest.mark.parametrize(
+    ("gap_m", "expected"), [(1.0, (0.8, 0.0)), (0.5, (0.4, 0.0)), (0.3, (0.0, 0.0))]
+)
+def test_guard_slows_or_stops_short_of_a_wall(gap_m, expected):
+    # wall from x = 2.0 m; the front is gap_m short of it, driving at 0.8 m/s. In 0.8 s with
+    # 1 m/s^2: keeping 0.8 m/s covers 0.64 m; 0.4 m/s (0.4 s braking, 0.24 m, then 0.16 m)
+    # 0.40 m; 0.2 m/s 0.34 m; turning in place still brakes 0.32 m; stopping is the last resort
+    data = np.zeros((40, 60), np.uint8)
+    data[:, 40:] = 254
+    cm = costmap(data)
+    x = 2.0 - 0.37 - gap_m
+    out = FootprintGuard(NavConfig()).filter(
+        (x, 1.0, 0.0), (0.8, 0.0), (0.8, 0.0), data >= 254, cm.grid
+    )
+    assert out == pytest.approx(expected)
+
+
+def test_guard_keeps_the_footprint_off_the_jambs_of_a_narrow_door():
+    # a 0.70 m door in a wall at x 2.9..3.1 m, entered diagonally: the path, planned for a
+    # disc, is wide enough for the robot, but following it the 0.74 m long body clips a jamb
+    # (it does with guard_horizon_s=0) unless the guard slows it to turn first
+    data = np.zeros((100, 120), np.uint8)
+    data[:, 58:62] = 254
+    data[43:57, 58:62] = 0  # door y 2.15..2.85 m
+    walls = [box(2.9, 0.0, 3.1, 2.15), box(2.9, 2.85, 3.1, 5.0)]
+    nav, robot = NavigationController(), Robot(2.3, 4.3, 0.0)
+    nav.set_goal((3.7, 0.7))
+    cm, t = costmap(data), 0.0
+    while t < 30.0 and nav.status is not NavStatus.REACHED:
+        v, w = nav.update(t, *robot.pose, cm, (robot.state.v, robot.state.omega))
+        robot.step(v, w, DT)
+        assert not check(robot.footprint(), walls)["collision"], f"touched a jamb at t={t:.2f}"
+        t += DT
+    assert nav.status is NavStatus.REACHED
 
 
 def test_controller_stops_without_a_path():
