@@ -16,6 +16,9 @@ draw their errors from ``error_models.yaml`` with a seeded generator each:
   border. The latency (around 131 ms) is reported in ``last_latency_s`` and in the shared state.
 
 Both are registered under ``sim`` when this module is imported (the trial runner imports it).
+With ``truth="zenoh"`` (services as separate processes) a backend opens its own
+``ZenohTruthSource`` (``navpatch.sim.truth_link``, options in ``link``) and closes it in
+``close()``; the VLM's answer records then reach the grounding's state over that link.
 """
 
 from __future__ import annotations
@@ -53,6 +56,8 @@ from .truth import (
 )
 
 EXTENT_ORDER = (ExtentLevel.SMALL, ExtentLevel.MEDIUM, ExtentLevel.LARGE)
+ZENOH_TRUTH = "zenoh"
+"""The ``truth`` option that makes a backend read the truth link instead of a registered source."""
 
 
 def _key(category: str) -> str:
@@ -71,8 +76,16 @@ def resolve_params(params: ErrorModels | str | Path | Mapping[str, Any] | None) 
 class _SimBackend:
     """What both simulated backends hold: truth source, parameters, generator, shared state."""
 
-    def _setup(self, truth, params, seed: int, state: PerceptionState | None, stream: str):
-        """``stream``: the ``seeds`` field naming this backend's random stream."""
+    _link = None  # the ZenohTruthSource this backend opened, closed in close()
+
+    def _setup(self, truth, params, seed: int, state, stream: str, role: str, link=None):
+        """``stream``: the ``seeds`` field naming this backend's random stream; ``role`` and
+        ``link`` (keyword options of ``ZenohTruthSource``) are used when ``truth`` is "zenoh"."""
+        if truth == ZENOH_TRUTH:
+            from .truth_link import ZenohTruthSource
+
+            truth = self._link = ZenohTruthSource(role, **dict(link or {}))
+            state = state if state is not None else self._link.state
         self.truth: TruthSource = resolve_truth(truth)
         self.params = resolve_params(params)
         self.seed = int(seed)
@@ -89,14 +102,28 @@ class _SimBackend:
             )
         return frame
 
+    def close(self) -> None:
+        """Close the truth link this backend opened (nothing to do for a registered source)."""
+        if self._link is not None:
+            self._link.close()
+            self._link = None
+
 
 @register_vlm_backend("sim")
 class SimVlmBackend(_SimBackend, VlmBackend):
-    """The simulated VLM: ``truth`` a ``TruthSource`` or registered name, ``params`` the error
-    models (object, path, or dotted overrides of the default file), ``seed`` the trial seed."""
+    """The simulated VLM: ``truth`` a ``TruthSource``, a registered name or "zenoh" (with
+    ``link`` options), ``params`` the error models (object, path, or dotted overrides of the
+    default file), ``seed`` the trial seed."""
 
-    def __init__(self, truth, params=None, seed: int = 0, state: PerceptionState | None = None):
-        self._setup(truth, params, seed, state, "vlm_stream")
+    def __init__(
+        self,
+        truth,
+        params=None,
+        seed: int = 0,
+        state: PerceptionState | None = None,
+        link: Mapping[str, Any] | None = None,
+    ):
+        self._setup(truth, params, seed, state, "vlm_stream", "vlm", link)
 
     def propose(self, image: RgbImage) -> VlmAnswer:
         """One proposal per visible actionable category of ``image``'s truth, with errors."""
@@ -165,8 +192,15 @@ class SimGroundingBackend(_SimBackend, GroundingBackend):
     """The simulated GroundingDINO + SAM 2.1, arguments as for ``SimVlmBackend``; give both the
     same ``truth`` (or the same ``state``) so the staleness of a phrase can be measured."""
 
-    def __init__(self, truth, params=None, seed: int = 0, state: PerceptionState | None = None):
-        self._setup(truth, params, seed, state, "grounding_stream")
+    def __init__(
+        self,
+        truth,
+        params=None,
+        seed: int = 0,
+        state: PerceptionState | None = None,
+        link: Mapping[str, Any] | None = None,
+    ):
+        self._setup(truth, params, seed, state, "grounding_stream", "grounding", link)
         self._latent: dict[tuple[int, str], tuple[float, float]] = {}
         self.last_latency_s = 0.0
 

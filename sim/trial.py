@@ -1,12 +1,19 @@
 """One closed-loop trial: the simulated robot in lockstep with the NavPatch pipeline.
 
-The sim clock advances in control steps of ``control_dt_s``. Each step publishes the localized
-pose, a LiDAR scan when one is due (10 Hz) and a camera frame when one is due (6 Hz, with its
-ground truth registered for the simulated perception first); the pipeline then settles (the
-in-process bus drains), the navigation controller takes the newest corrected costmap and the
-noisy pose, and the robot moves. So a trial runs as fast as the stages compute and is
-reproducible from its seed. The trial ends at the goal, at a collision (SPEC: the footprint
-touches a hard obstacle, an ADD object or an EXTEND keep-out zone) or at the timeout.
+The sim clock advances in control steps of ``control_dt_s``. Each step publishes a LiDAR scan
+when one is due (10 Hz), the localized pose and a camera frame when one is due (6 Hz, its ground
+truth first, for the simulated perception); the pipeline then settles, the navigation controller
+takes the corrected costmap and the noisy pose, and the robot moves. So a trial runs as fast as
+the stages compute and is reproducible from its seed. The trial ends at the goal, at a collision
+(SPEC: the footprint touches a hard obstacle, an ADD object or an EXTEND keep-out zone) or at
+the timeout.
+
+Two transports run the same loop (``navpatch.sim.pipelines``): ``inproc``, every service node
+on one in-process bus, a step settled by draining it; ``zenoh``, every service its own process,
+a step settled by waiting for what it owes (its frame's PatchSet and ProposalSet, the clock-only
+PatchSet of a step where a patch's lifetime ends, and fusion's costmap of the tick those reach).
+Either way the controller takes the costmap of the newest fusion tick the patch clock has
+reached (fusion ticks on the patch clock), so one seed gives the same trial both ways.
 
 Configurations: the four patch-update strategies of the ablation by name, and ``geometric-only``
 (the full pipeline with fusion's ``apply_patches`` off: NavPatch changes nothing on the map).
@@ -18,19 +25,21 @@ import asyncio
 import math
 import time
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
-from navpatch.nodes import SERVICES, build_node
 from navpatch.services.fusion.static_map import write_map
+from navpatch.services.patches.config import TOLERANCE
+from navpatch.services.vlm.core import VlmTrigger
 from navpatch.settings import NavPatchSettings, load_settings
-from navpatch.shared.bus import InprocBus
-from navpatch.shared.codec import decode, encode
+from navpatch.shared.codec import encode
 from navpatch.shared.keys import Keys
-from navpatch.shared.messages import Costmap, PatchEvent
+from navpatch.shared.messages import Costmap, PatchEvent, PatchSet
 from navpatch.shared.schemas import Transform
 
 from . import perception  # noqa: F401 - registers the "sim" backends
@@ -38,12 +47,17 @@ from .collision import check
 from .follower import NavigationController, NavStatus
 from .layout import Layout, load_layout
 from .metrics import GroundTruthObject, TrialRecord
+from .perception import ZENOH_TRUTH
+from .pipelines import PIPELINES, Due
 from .robot import Robot
 from .sensors import SimCamera, SimLidar, SimLocalizer
-from .truth import FrameTruth, ObjectTruth, TruthStore, register_truth, unregister_truth
+from .truth import FrameTruth, ObjectTruth
 from .world import SimWorld
 
 CONFIGURATIONS = ("frame-wise", "quality-only", "temporal-only", "navpatch", "geometric-only")
+TRANSPORTS = tuple(PIPELINES)
+HEARTBEAT_PERIOD_S = 0.2
+"""Wall-clock heartbeat period of the service processes: the final counters wait for one."""
 
 
 @dataclass
@@ -59,6 +73,8 @@ class TrialSpec:
 
 @dataclass
 class TrialResult:
+    """``costmap`` and ``patch_set`` are the last ones the controller's step saw."""
+
     record: TrialRecord
     path: np.ndarray
     costmap: Costmap | None
@@ -66,24 +82,35 @@ class TrialResult:
     sim_time_s: float
     wall_time_s: float
     extras: dict[str, Any] = field(default_factory=dict)
+    patch_set: PatchSet | None = None
 
 
-def trial_settings(spec: TrialSpec, layout: Layout, out: Path, truth_name: str):
-    """The pipeline's settings for one trial (sim backends, the layout's static map)."""
+def trial_config(spec: TrialSpec, layout: Layout, out: Path, truth: str, link=None):
+    """(world, configuration dict) of one trial: sim backends, the layout's static map."""
     if spec.configuration not in CONFIGURATIONS:
         raise ValueError(f"unknown configuration {spec.configuration!r}; known: {CONFIGURATIONS}")
     world = SimWorld(layout)
     grid, costs = world.static_map()
     map_yaml = write_map(out / f"{layout.name}_map.yaml", grid, costs)
-    options = {"truth": truth_name, "seed": spec.seed}
+    options = {"truth": truth, "seed": spec.seed} | ({"link": dict(link)} if link else {})
     strategy = "navpatch" if spec.configuration == "geometric-only" else spec.configuration
-    settings = load_settings(
-        vlm={"backend": "sim", "backend_options": options},
-        grounding={"backend": "sim", "backend_options": options},
-        patches={"strategy": strategy},
-        fusion={"map_yaml": str(map_yaml), "apply_patches": spec.configuration != "geometric-only"},
-    )
-    return world, settings
+    config = {
+        "service": {"heartbeat_period_s": HEARTBEAT_PERIOD_S},
+        "vlm": {"backend": "sim", "backend_options": options},
+        "grounding": {"backend": "sim", "backend_options": options},
+        "patches": {"strategy": strategy},
+        "fusion": {
+            "map_yaml": str(map_yaml),
+            "apply_patches": spec.configuration != "geometric-only",
+        },
+    }
+    return world, config
+
+
+def trial_settings(spec: TrialSpec, layout: Layout, out: Path, truth_name: str):
+    """The pipeline's settings for one trial, the truth registered as ``truth_name``."""
+    world, config = trial_config(spec, layout, out, truth_name)
+    return world, load_settings(**config)
 
 
 def frame_truth(world: SimWorld, seq, stamp, inst, depth, robot_xy, yaw) -> FrameTruth:
@@ -105,16 +132,32 @@ def frame_truth(world: SimWorld, seq, stamp, inst, depth, robot_xy, yaw) -> Fram
 
 
 class ClosedLoop:
-    """Runs one trial on an in-process bus with every service node of the pipeline."""
+    """Runs one trial with every service of the pipeline on ``transport`` (inproc or zenoh).
 
-    def __init__(self, spec: TrialSpec, out: Path):
-        self.spec = spec
-        self.out = out
+    ``on_step(t, status)`` is called after every control step (a progress display).
+    """
+
+    def __init__(
+        self,
+        spec: TrialSpec,
+        out: Path,
+        transport: str = "inproc",
+        on_step: Callable[[float, dict[str, Any]], None] | None = None,
+    ):
+        if transport not in TRANSPORTS:
+            raise ValueError(f"unknown transport {transport!r}; known: {TRANSPORTS}")
+        self.spec, self.out, self.transport, self.on_step = spec, out, transport, on_step
         out.mkdir(parents=True, exist_ok=True)
         self.layout = load_layout(spec.layout)
-        self.truth = TruthStore()
         self.truth_name = f"trial-{id(self)}"
-        self.world, self.settings = trial_settings(spec, self.layout, out, self.truth_name)
+        truth = ZENOH_TRUTH if transport == "zenoh" else self.truth_name
+        self.world, config = trial_config(spec, self.layout, out, truth)
+        self.config_path = out / "config.yaml"
+        self.config_path.write_text(yaml.safe_dump(config, sort_keys=True))
+        # services as processes read the file (and the environment); in process, as before, the
+        # trial's values win over the environment
+        zenoh = transport == "zenoh"
+        self.settings = load_settings(self.config_path) if zenoh else load_settings(**config)
         self.camera = SimCamera(self.world)
         self.lidar = SimLidar(self.world)
         self.localizer = SimLocalizer()
@@ -122,33 +165,16 @@ class ClosedLoop:
         self.keys = Keys(self.settings.robot_id)
 
     async def run(self) -> TrialResult:
-        register_truth(self.truth_name, self.truth)
-        bus = InprocBus()
-        nodes = [build_node(n, bus, self.settings) for n in SERVICES]
-        events: list[PatchEvent] = []
-        latest: dict[str, Costmap] = {}
-        bus.subscribe(
-            self.keys.patch_events,
-            lambda k, p: events.append(decode(p, PatchEvent)),
-            capacity=100_000,
-        )
-        bus.subscribe(
-            self.keys.costmap,
-            lambda k, p: latest.__setitem__("map", decode(p, Costmap)),
-            capacity=64,
-        )
+        pipe = PIPELINES[self.transport](self)
         try:
-            for node in nodes:
-                await node.start()
+            await pipe.start()
             t0 = time.perf_counter()
-            outcome = await self._loop(bus, latest)
+            outcome = await self._loop(pipe)
             wall = time.perf_counter() - t0
+            counters = await pipe.counters(outcome["clock"])
+            service_ms = pipe.service_ms()
         finally:
-            for node in nodes:
-                await node.on_stop()
-            await bus.close()
-            unregister_truth(self.truth_name)
-        patches_node = next(n for n in nodes if n.name == "patches")
+            await pipe.stop()
         record = TrialRecord(
             layout=self.layout.name,
             config=self.spec.configuration,
@@ -158,20 +184,23 @@ class ClosedLoop:
             collision_with=outcome["collision_with"],
             curtain_ok=outcome["curtain_ok"],
             timed_out=outcome["timed_out"],
-            events=tuple(events),
-            observations_routed=patches_node.core.counters["observations_routed"],
-            observations_changed=patches_node.core.counters["observations_changed"],
+            events=tuple(pipe.tap.events),
+            observations_routed=counters["observations_routed"],
+            observations_changed=counters["observations_changed"],
             stage_ms=outcome["stage_ms"],
             objects=tuple(self._objects(outcome["seen"])),
         )
+        extras = {k: outcome[k] for k in ("frames", "inset")}
+        extras |= {"transport": self.transport, "service_ms": service_ms}
         return TrialResult(
             record,
             np.array(outcome["path"]),
-            latest.get("map"),
-            events,
+            outcome["costmap"],
+            list(pipe.tap.events),
             outcome["t"],
             wall,
-            {"frames": outcome["frames"]},
+            extras,
+            outcome["patch_set"],
         )
 
     def _objects(self, seen: set[int]) -> list[GroundTruthObject]:
@@ -180,9 +209,12 @@ class ClosedLoop:
             for i, o in enumerate(self.layout.objects)
         ]
 
-    async def _loop(self, bus: InprocBus, latest: dict[str, Costmap]) -> dict[str, Any]:
-        spec, k = self.spec, self.keys
-        pubs = {key: bus.publisher(key) for key in (k.pose, k.lidar, k.depth, k.rgb)}
+    async def _loop(self, pipe) -> dict[str, Any]:
+        spec, k, tap = self.spec, self.keys, pipe.tap
+        pubs = {
+            key: pipe.bus.publisher(key, reliable=True) for key in (k.pose, k.lidar, k.depth, k.rgb)
+        }
+        trigger, rate = VlmTrigger(self.settings.vlm.period_s), self.settings.fusion.publish_rate_hz
         start = self.layout.start
         robot = Robot(start.x_m, start.y_m, math.radians(start.yaw_deg))
         nav = NavigationController()
@@ -191,36 +223,63 @@ class ClosedLoop:
         passed: set[str] = set()
         seen: set[int] = set()
         stage_ms: dict[str, list[float]] = defaultdict(list)
-        path, seq, step = [], 0, 0
+        path, seq, step, proposals = [], 0, 0, 0
         next_cam = next_lidar = 0.0
+        clock, expiry, costmap, patch_set, inset = -math.inf, math.inf, None, None, None
         collided, collision_with, t = False, None, 0.0
         while t <= spec.timeout_s:
+            # sensors of this step: LiDAR, pose, then the frame (truth before its RGB)
             x, y, yaw = robot.pose
             true_pose = Transform.from_xy_yaw(x, y, yaw)
             pose = self.localizer.pose(true_pose, t, self.rng)
-            pubs[k.pose].put(encode(pose))
             if t >= next_lidar - 1e-9:
                 pubs[k.lidar].put(encode(self.lidar.scan(true_pose, t, self.rng)))
                 next_lidar += 1.0 / spec.lidar_hz
+            pubs[k.pose].put(encode(pose))
+            due = Due()
             if t >= next_cam - 1e-9:
                 tc = time.perf_counter()
                 rgb, depth, inst = self.camera.capture(true_pose, t, self.rng, seq=seq)
                 stage_ms["sim_camera"].append((time.perf_counter() - tc) * 1e3)
                 seen |= {int(i) - 1 for i in np.unique(inst) if i > 0}
-                self.truth.put(
+                pipe.truth.put(
                     frame_truth(self.world, seq, t, inst, depth.depth_m, np.array([x, y]), yaw)
                 )
                 pubs[k.depth].put(encode(depth))
+                if trigger.due(t):
+                    trigger.fire(t)
+                    proposals += 1
                 pubs[k.rgb].put(encode(rgb))
-                seq += 1
+                due.frame_seq, seq = seq, seq + 1
                 next_cam += 1.0 / spec.camera_hz
+            elif t >= expiry - TOLERANCE:  # a patch's lifetime ends: a clock-only patch set
+                due.clock_stamp = t
+            due.proposals = proposals
+            if due.frame_seq is not None or due.clock_stamp is not None:
+                due.tick = math.floor(t * rate + 1e-9) / rate
+            # settle, then the costmap of the newest tick the patch clock has reached
             tp = time.perf_counter()
-            await bus.drain()
+            await pipe.settle(due)
             stage_ms["pipeline_step"].append((time.perf_counter() - tp) * 1e3)
+            owed = due.frame_seq if due.frame_seq is not None else -1
+            got = None if due.tick is None else tap.patch_set(owed, due.clock_stamp)
+            if got is not None:
+                clock, patch_set = got.stamp, got
+                expiry = min((p.expires_at for p in got.patches), default=math.inf)
+            if math.isfinite(clock):
+                costmap = tap.costmap_at(math.floor(clock * rate + 1e-9) / rate)
+            if due.frame_seq is not None:  # camera panel: newest frame with detections, else last
+                if tap.detected is not None and tap.detected.image_seq == owed:
+                    inset = (rgb, tap.detected)
+                elif inset is None or inset[1] is None:
+                    inset = (rgb, None)
             p = pose.pose
-            v, w = nav.update(t, p.translation[0], p.translation[1], p.yaw, latest.get("map"))
+            v, w = nav.update(t, p.translation[0], p.translation[1], p.yaw, costmap)
+            if self.on_step is not None:
+                self.on_step(t, {"frames": seq, "events": len(tap.events), "nav": nav.status})
             if nav.status is NavStatus.REACHED:
                 break
+            # move, then check the footprint
             robot.step(v, w, spec.control_dt_s)
             path.append(robot.pose)
             hit = check(
@@ -243,6 +302,7 @@ class ClosedLoop:
         if must_pass:
             curtain_ok = all(any(str(p).startswith(m) for p in passed) for m in must_pass)
         stage_ms["plan"] = list(nav.plan_ms)
+        stage_ms["vlm"] = list(tap.vlm_ms)
         return {
             "reached": reached,
             "collided": collided,
@@ -254,12 +314,16 @@ class ClosedLoop:
             "path": path,
             "t": t,
             "frames": seq,
+            "clock": clock,
+            "costmap": costmap,
+            "patch_set": patch_set,
+            "inset": inset,
         }
 
 
-def run_trial(spec: TrialSpec, out: Path) -> TrialResult:
-    """Run one trial in this process."""
-    return asyncio.run(ClosedLoop(spec, out).run())
+def run_trial(spec: TrialSpec, out: Path, transport: str = "inproc", on_step=None) -> TrialResult:
+    """Run one trial: services in this process (``inproc``) or as processes over ``zenoh``."""
+    return asyncio.run(ClosedLoop(spec, out, transport, on_step).run())
 
 
 def default_settings() -> NavPatchSettings:

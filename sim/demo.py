@@ -1,0 +1,201 @@
+"""``navpatch sim demo``: one closed-loop trial, shown as a report and a picture of the map.
+
+Runs one trial (``navpatch.sim.trial``, services in process or as processes over Zenoh) with a
+progress display, then writes into the output folder:
+
+* ``report.json``: the outcome (success, collision, curtain passage, timeout), the trial's counts
+  and rates (``sim.metrics``: ``trial_counts`` pooled over this one run), the runtime medians per
+  stage and per service, and the patch events;
+* ``map.png``: the final corrected costmap with the active patches coloured by action (as
+  ``navpatch replay`` draws them: ADD red, REMOVE green, EXTEND orange), the ground-truth
+  objects' footprints and keep-out zones outlined, the robot's path, start and goal; beside it a
+  panel with the newest camera frame in which the detector found something, its instances'
+  masks and boxes drawn in their action's colour (like the paper's Fig. 4).
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from navpatch.replay import ACTION_COLOURS_BGR, event_record, render_costmap
+from navpatch.shared.grid import GridSpec
+from navpatch.shared.messages import Detections, RgbImage
+
+from .collision import Disc
+from .layout import load_layout
+from .metrics import pool, run_medians, trial_counts
+from .robot import Robot
+from .trial import TrialResult, TrialSpec, run_trial
+from .world import SimWorld
+
+KEEPOUT_BGR = (200, 0, 200)
+PATH_BGR = (200, 90, 0)
+DISTRACTOR_BGR = (120, 120, 120)
+FONT = cv2.FONT_HERSHEY_SIMPLEX
+
+
+def run_demo(
+    out: Path,
+    layout: str = "mixed_a",
+    transport: str = "zenoh",
+    seed: int = 0,
+    timeout_s: float = 120.0,
+    console: Console | None = None,
+) -> dict[str, Any]:
+    """Run one trial with a progress display; write ``report.json`` and ``map.png``."""
+    out = Path(out)
+    spec = TrialSpec(layout, "navpatch", seed=seed, timeout_s=timeout_s)
+    columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"))
+    with Progress(*columns, TimeElapsedColumn(), console=console, transient=False) as bar:
+        task = bar.add_task(f"{layout} over {transport}", total=timeout_s, info="starting services")
+
+        def on_step(t: float, status: dict[str, Any]) -> None:
+            info = f"t {t:5.1f} s  frames {status['frames']}  events {status['events']}"
+            bar.update(task, completed=t, info=f"{info}  {status['nav']}")
+
+        result = run_trial(spec, out, transport=transport, on_step=on_step)
+        bar.update(task, completed=timeout_s if result.record.timed_out else result.sim_time_s)
+    report = demo_report(result, layout, seed)
+    (out / "report.json").write_text(json.dumps(report, indent=2))
+    cv2.imwrite(str(out / "map.png"), render_demo_map(result, SimWorld(load_layout(layout))))
+    return report
+
+
+def demo_report(result: TrialResult, layout: str, seed: int) -> dict[str, Any]:
+    """What ``report.json`` holds: outcome, counts and rates, timings, events."""
+    rec = result.record
+    counts = trial_counts(rec)
+    events = [event_record(e) for e in result.events]
+    for e in events:
+        e.pop("cells")  # the map shows them; keep the report readable
+    return {
+        "layout": rec.layout,
+        "layout_source": layout,
+        "configuration": rec.config,
+        "seed": seed,
+        "transport": result.extras.get("transport"),
+        "success": rec.success,
+        "failure": rec.failure,
+        "reached_goal": rec.reached_goal,
+        "collision": rec.collided,
+        "collision_with": rec.collision_with,
+        "curtain_passed": rec.curtain_ok,
+        "timeout": rec.timed_out,
+        "sim_time_s": result.sim_time_s,
+        "wall_time_s": result.wall_time_s,
+        "frames": result.extras.get("frames"),
+        "counts": counts.as_dict(),
+        "rates": pool([counts]).as_dict(),
+        "timings_ms": {
+            "stage_medians": run_medians(rec.stage_ms),
+            "service_processing_medians": result.extras.get("service_ms", {}),
+        },
+        "events_by_kind": dict(
+            sorted(Counter(f"{e['kind']}.{e['action']}" for e in events).items())
+        ),
+        "events": events,
+    }
+
+
+# the picture ---------------------------------------------------------------------------------
+
+
+class _Canvas:
+    """World metres to pixels of ``render_costmap``'s image (y up, scaled by whole pixels)."""
+
+    def __init__(self, grid: GridSpec, image: np.ndarray):
+        self.grid, self.image = grid, image
+        self.scale = image.shape[0] / grid.height
+
+    def px(self, xy) -> np.ndarray:
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        g, s = self.grid, self.scale
+        cols = (xy[:, 0] - g.origin_x_m) / g.resolution_m * s
+        rows = (g.height - (xy[:, 1] - g.origin_y_m) / g.resolution_m) * s
+        return np.round(np.stack([cols, rows], axis=1)).astype(np.int32)
+
+    def outline(self, shape, colour, thickness: int = 1) -> None:
+        if isinstance(shape, Disc):
+            centre = tuple(int(v) for v in self.px((shape.x, shape.y))[0])
+            radius = round(shape.radius / self.grid.resolution_m * self.scale)
+            cv2.circle(self.image, centre, radius, colour, thickness, cv2.LINE_AA)
+        else:
+            cv2.polylines(self.image, [self.px(shape)], True, colour, thickness, cv2.LINE_AA)
+
+    def marker(self, xy, colour, label: str) -> None:
+        c = tuple(int(v) for v in self.px(xy)[0])
+        cv2.circle(self.image, c, 6, colour, -1, cv2.LINE_AA)
+        cv2.putText(self.image, label, (c[0] + 8, c[1] - 6), FONT, 0.45, colour, 1, cv2.LINE_AA)
+
+
+def render_demo_map(result: TrialResult, world: SimWorld) -> np.ndarray:
+    """The BGR picture of ``map.png`` (see the module docstring)."""
+    cm = result.costmap
+    if cm is None:
+        raise RuntimeError("the trial produced no costmap")
+    canvas = _Canvas(cm.grid, render_costmap(cm.data, cm.grid, result.patch_set).copy())
+    for obj, footprint in zip(world.objects, world.footprints, strict=True):
+        colour = ACTION_COLOURS_BGR.get(obj.action.value if obj.action else "", DISTRACTOR_BGR)
+        canvas.outline(footprint, tuple(int(c * 0.7) for c in colour), 2)
+    for zones in world.keepout.values():
+        for zone in zones:
+            canvas.outline(zone, KEEPOUT_BGR, 1)
+    if len(result.path):
+        cv2.polylines(canvas.image, [canvas.px(result.path[:, :2])], False, PATH_BGR, 2)
+        canvas.outline(Robot(*result.path[-1]).footprint(), PATH_BGR, 2)  # where it ended
+    layout = world.layout
+    canvas.marker(layout.start.xy, (0, 140, 0), "start")
+    canvas.marker(layout.goal.xy, (0, 0, 200), "goal")
+    return _beside(canvas.image, _camera_panel(result.extras.get("inset"), result))
+
+
+def _camera_panel(inset: tuple[RgbImage, Detections | None] | None, result: TrialResult):
+    """The camera frame with its detections, above a legend and the outcome."""
+    width = 424
+    if inset is not None:
+        rgb, dets = inset
+        frame = cv2.cvtColor(np.ascontiguousarray(rgb.image), cv2.COLOR_RGB2BGR)
+        caption = f"frame {rgb.seq} at {rgb.stamp:.1f} s"
+        for d in dets.detections if dets is not None else []:
+            colour = ACTION_COLOURS_BGR[d.action.value]
+            mask = d.mask.to_array()
+            frame[mask] = (0.5 * frame[mask] + 0.5 * np.array(colour)).astype(np.uint8)
+            x0, y0, x1, y1 = (round(v) for v in d.box)
+            cv2.rectangle(frame, (x0, y0), (x1 - 1, y1 - 1), colour, 1)
+            label = f"{d.category} {d.score:.2f}"
+            cv2.putText(frame, label, (x0 + 2, max(10, y0 - 3)), FONT, 0.35, colour, 1)
+        caption += f", {len(dets.detections) if dets else 0} detections"
+        frame = cv2.resize(frame, (width, round(frame.shape[0] * width / frame.shape[1])))
+    else:
+        frame, caption = np.full((240, width, 3), 200, np.uint8), "no camera frame"
+    rec = result.record
+    lines = [
+        (caption, (0, 0, 0)),
+        ("patch cells and object outlines by action:", (0, 0, 0)),
+        *((f"  {a}", ACTION_COLOURS_BGR[a]) for a in ("ADD", "REMOVE", "EXTEND")),
+        ("keep-out zones (outline)", KEEPOUT_BGR),
+        ("robot path and final footprint", PATH_BGR),
+        (f"outcome: {'success' if rec.success else rec.failure}", (0, 0, 0)),
+        (f"sim {result.sim_time_s:.1f} s, {len(result.events)} patch events", (0, 0, 0)),
+    ]
+    legend = np.full((18 * len(lines) + 10, width, 3), 255, np.uint8)
+    for i, (text, colour) in enumerate(lines):
+        cv2.putText(legend, text, (6, 18 * (i + 1)), FONT, 0.45, colour, 1, cv2.LINE_AA)
+    return np.vstack([frame, legend])
+
+
+def _beside(left: np.ndarray, right: np.ndarray, gap: int = 8) -> np.ndarray:
+    """``left`` and ``right`` side by side on white, tops aligned."""
+    h = max(left.shape[0], right.shape[0])
+    out = np.full((h, left.shape[1] + gap + right.shape[1], 3), 255, np.uint8)
+    out[: left.shape[0], : left.shape[1]] = left
+    out[: right.shape[0], left.shape[1] + gap :] = right
+    return out
