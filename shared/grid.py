@@ -12,7 +12,10 @@ Two things live here:
   grid with ``GridSpec.region_indices``.
 
 Regions are immutable; every set operation returns a new one. Cells are kept unique and sorted by
-their 64-bit key, so set operations are ``numpy`` merges, not Python loops.
+their 64-bit key, so set operations are ``numpy`` merges, not Python loops. A stage that already
+holds sorted unique keys (a raster read in lattice order, a merge of two regions) builds its
+region with ``Region.from_sorted_keys`` and skips the sort; deduplication sorts rather than
+calling ``np.unique``, whose hash table is several times slower on a region's few thousand keys.
 """
 
 from __future__ import annotations
@@ -170,7 +173,9 @@ class Region:
     def from_points(cls, xy: np.ndarray, resolution_m: float, frame_id: str = "map") -> Region:
         """The cells that contain the given ground-plane points (rasterization by binning)."""
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        xy = xy[np.isfinite(xy).all(axis=1)]
+        finite = np.isfinite(xy)
+        if not finite.all():
+            xy = xy[finite.all(axis=1)]
         return cls.from_cells(np.floor(xy / resolution_m).astype(np.int64), resolution_m, frame_id)
 
     @classmethod

@@ -1,11 +1,15 @@
 """The geometry stage's pure core: detections + LiDAR + depth + pose -> observations in the map.
 
-``observe`` does the work of one synchronised frame; per detection it reads like SPEC's table:
-mask -> candidates per modality -> cluster (camera frame, distances to the camera) -> region
-per action in the map (REMOVE from LiDAR only) -> quality -> admission. ``GeometryCore`` wraps
-it with ``FrameSync``: each push may complete waiting detection frames and returns the finished
-``ObservationSet`` messages, one per processed ``Detections`` (also when it holds no detection).
-No I/O, no clock: the node feeds decoded messages and publishes what comes back.
+``observe`` does the work of one synchronised frame, in SPEC's order: per detection, mask ->
+candidates per modality; then the clusters of every candidate set of the frame in one pass
+(camera frame, distances to the camera; one pass because the voxel search costs mostly its fixed
+overhead, see ``linking``); then per detection, region per action in the map (REMOVE from LiDAR
+only) -> quality -> admission. Frame-wide work is done once: the scan is transformed and
+projected once, and a depth image aligned to the camera needs no transform at all.
+``GeometryCore`` wraps it with ``FrameSync``: each push may complete waiting detection frames and
+returns the finished ``ObservationSet`` messages, one per processed ``Detections`` (also when it
+holds no detection). No I/O, no clock: the node feeds decoded messages and publishes what comes
+back.
 """
 
 from __future__ import annotations
@@ -22,30 +26,18 @@ from navpatch.shared.messages import (
     Detections,
     InstanceObservation,
     LidarScan,
-    ModalityObservation,
     ObservationSet,
     Pose,
-    RegionMsg,
 )
 from navpatch.shared.schemas import Action, Modality, Transform
 
-from .cluster import euclidean_clusters
+from .cluster import Clusters, euclidean_clusters_many
 from .config import GeometryConfig
 from .points import ProjectedPoints, depth_candidates, project_lidar, transform_points
 from .quality import admit, border_counts, modality_quality
-from .regions import add_region, extend_region, ground_xy, remove_region
+from .regions import add_region, extend_region, ground_xy, mean_xy, remove_region
+from .report import Support, instance_message
 from .sync import FrameSync, SyncedFrame
-
-
-@dataclass(frozen=True)
-class _Support:
-    """One modality's result for one detection, before it becomes a message."""
-
-    modality: Modality
-    n_cand: int
-    n_clu: int
-    region: Region | None
-    anchor_xy: np.ndarray | None
 
 
 @dataclass(frozen=True)
@@ -58,39 +50,9 @@ class _Frame:
     lidar: ProjectedPoints | None
     depth: DepthImage | None
     T_cam_depth: np.ndarray | None
-
-
-class _Messages:
-    """``RegionMsg`` of each region of one instance, encoded once per distinct region.
-
-    Built with ``model_construct``: the fields are exactly those ``RegionMsg.from_region``
-    computes, from a region whose cells are valid by construction, so validating them again
-    here would only repeat what every receiving service does when it decodes the message.
-    """
-
-    def __init__(self) -> None:
-        self._done: dict[int, tuple[Region, dict]] = {}
-
-    def __call__(self, region: Region | None) -> RegionMsg | None:
-        if region is None or region.is_empty:
-            return None
-        entry = self._done.get(id(region))
-        if entry is None:
-            i0, j0, w, h = region.bbox()
-            cells = region.cells
-            idx = (cells[:, 1] - j0).astype(np.int64) * w + (cells[:, 0] - i0)
-            fields = dict(
-                frame_id=region.frame_id,
-                resolution_m=float(region.resolution_m),
-                i0=i0,
-                j0=j0,
-                width=w,
-                height=h,
-                indices=idx.astype(np.uint32),
-            )
-            fields["indices"].setflags(write=False)  # shared by the messages of one region
-            entry = self._done[id(region)] = (region, fields)  # keeps the id's region alive
-        return RegionMsg.model_construct(**entry[1])
+    # depth aligned to the camera: T_cam_depth is exactly the identity, and applying it would
+    # give back the same numbers (x * 1 + y * 0 + z * 0 + 0, never -0.0 here), so it is skipped
+    depth_is_camera: bool = False
 
 
 def _region(
@@ -105,9 +67,7 @@ def _region(
     res = cfg.grid_resolution_m
     if det.action is Action.ADD:
         return add_region(xy, res)
-    if det.action is Action.REMOVE:
-        if modality is not Modality.LIDAR:
-            return None  # SPEC: REMOVE regions come from LiDAR only
+    if det.action is Action.REMOVE:  # LiDAR only: ``_support`` stops the depth modality earlier
         return remove_region(xy, res, cfg.remove_closing_kernel_cells, cfg.remove_margin_m)
     if det.mode is None or det.extent is None:
         counters["extend_without_mode"] += 1
@@ -120,32 +80,33 @@ def _support(
     det: Detection,
     modality: Modality,
     cand_cam: np.ndarray,
+    clusters: Clusters,
     frame: _Frame,
     cfg: GeometryConfig,
     counters: Counter[str],
-) -> _Support:
-    """Cluster one modality's candidates and build its region (SPEC: clusters, region)."""
-    clusters = euclidean_clusters(cand_cam, cfg.cluster_distance_m, cfg.min_cluster_points)
+) -> Support:
+    """One modality's selected cluster and its region (SPEC: clusters, region; REMOVE regions
+    come from LiDAR only)."""
     n_clu = clusters.selected_size
-    if n_clu < cfg.min_selected_cluster_points:
-        return _Support(modality, len(cand_cam), n_clu, None, None)
-    selected = cand_cam if clusters.selects_all else cand_cam[clusters.selected_indices]
+    no_region = det.action is Action.REMOVE and modality is not Modality.LIDAR  # SPEC
+    if n_clu < cfg.min_selected_cluster_points or no_region:
+        return Support(modality, len(cand_cam), n_clu, None, None)
+    if clusters.selects_all:  # the same C-ordered points that gathering them would copy
+        selected = np.ascontiguousarray(cand_cam)
+    else:
+        selected = cand_cam[clusters.selected_indices]
     xy = ground_xy(transform_points(selected, frame.T_map_cam))
     region = _region(det, modality, xy, frame, cfg, counters)
-    return _Support(modality, len(cand_cam), n_clu, region, xy.mean(axis=0))
+    return Support(modality, len(cand_cam), n_clu, region, mean_xy(xy))
 
 
-def _instance(
-    index: int, det: Detection, frame: _Frame, cfg: GeometryConfig, counters: Counter[str]
-) -> InstanceObservation:
-    """Everything geometry says about one detection."""
-    mask = det.mask.to_array()
-    n_int, n_tot = border_counts(mask, cfg.border_band_px)
-    supports: list[_Support] = []
+def _candidates(
+    mask: np.ndarray, frame: _Frame, cfg: GeometryConfig
+) -> list[tuple[Modality, np.ndarray]]:
+    """(modality, camera-frame candidate points) of one mask, LiDAR first (SPEC: points)."""
+    out: list[tuple[Modality, np.ndarray]] = []
     if frame.lidar is not None:
-        supports.append(
-            _support(det, Modality.LIDAR, frame.lidar.in_mask(mask), frame, cfg, counters)
-        )
+        out.append((Modality.LIDAR, frame.lidar.in_mask(mask)))
     if frame.depth is not None:
         cand = depth_candidates(
             frame.depth.depth_m,
@@ -155,63 +116,31 @@ def _instance(
             cfg.depth_max_m,
             cfg.max_depth_points,
         )
-        cand = transform_points(cand, frame.T_cam_depth)
-        supports.append(_support(det, Modality.DEPTH, cand, frame, cfg, counters))
+        if not frame.depth_is_camera:
+            cand = transform_points(cand, frame.T_cam_depth)
+        out.append((Modality.DEPTH, cand))
+    return out
 
+
+def _instance(
+    index: int,
+    det: Detection,
+    mask: np.ndarray,
+    candidates: list[tuple[Modality, np.ndarray, Clusters]],
+    frame: _Frame,
+    cfg: GeometryConfig,
+    counters: Counter[str],
+) -> InstanceObservation:
+    """Everything geometry says about one detection, from its mask and clustered candidates."""
+    n_int, n_tot = border_counts(mask, cfg.border_band_px)
+    supports = [_support(det, m, c, k, frame, cfg, counters) for m, c, k in candidates]
     qualities = [
         modality_quality(n_int, n_tot, s.n_cand, s.n_clu, cfg.n_ref(s.modality)) for s in supports
     ]
     admission = admit(
         [(q.q, s.region) for q, s in zip(qualities, supports, strict=True)], cfg.q_min
     )
-    msg = _Messages()
-    modalities = [
-        ModalityObservation.model_construct(
-            modality=s.modality,
-            n_tot_px=n_tot,
-            n_int_px=n_int,
-            n_cand=s.n_cand,
-            n_clu=s.n_clu,
-            q_bnd=q.q_bnd,
-            q_pts=q.q_pts,
-            q_clu=q.q_clu,
-            q=q.q,
-            passed=ok,
-            region=msg(s.region),
-        )
-        for s, q, ok in zip(supports, qualities, admission.passed, strict=True)
-    ]
-    with_region = [
-        (q.q, k)
-        for k, (q, s) in enumerate(zip(qualities, supports, strict=True))
-        if s.region is not None and not s.region.is_empty
-    ]
-    candidate: Region | None = None
-    if [k for _, k in with_region] == [k for k, ok in enumerate(admission.passed) if ok]:
-        candidate = admission.region  # every modality with a region passed: the same union
-    else:
-        for _, k in with_region:
-            r = supports[k].region
-            candidate = r if candidate is None else candidate.union(r)
-    anchor = None
-    if with_region:
-        best = max(with_region, key=lambda e: (e[0], -e[1]))[1]  # best q, first on a tie
-        anchor = tuple(float(v) for v in supports[best].anchor_xy)
-    return InstanceObservation.model_construct(
-        detection_index=index,
-        category=det.category,
-        phrase=det.phrase,
-        action=det.action,
-        mode=det.mode,
-        extent=det.extent,
-        score=det.score,
-        modalities=modalities,
-        admitted=admission.admitted,
-        region=msg(admission.region),
-        candidate_region=msg(candidate),
-        weight=admission.weight,
-        anchor_xy=anchor,
-    )
+    return instance_message(index, det, n_int, n_tot, supports, qualities, admission)
 
 
 def observe(
@@ -253,12 +182,25 @@ def observe(
         lidar=projected,
         depth=depth if T_cam_depth is not None else None,
         T_cam_depth=T_cam_depth,
+        depth_is_camera=T_cam_depth is not None and bool(np.array_equal(T_cam_depth, np.eye(4))),
+    )
+    masks = [det.mask.to_array() for det in detections.detections]
+    candidates = [_candidates(mask, frame, config) for mask in masks]
+    # every candidate set of the frame is clustered in one pass (see ``linking``)
+    clusters = iter(
+        euclidean_clusters_many(
+            [c for per_mask in candidates for _, c in per_mask],
+            config.cluster_distance_m,
+            config.min_cluster_points,
+        )
     )
     observations = [
-        _instance(k, det, frame, config, counters) for k, det in enumerate(detections.detections)
+        _instance(k, det, mask, [(m, c, next(clusters)) for m, c in cands], frame, config, counters)
+        for k, (det, mask, cands) in enumerate(
+            zip(detections.detections, masks, candidates, strict=True)
+        )
     ]
-    # model_construct as for the regions (``_Messages``): every field is already valid
-    return ObservationSet.model_construct(
+    return ObservationSet(
         stamp=detections.stamp,
         frame_id="map",
         image_seq=detections.image_seq,

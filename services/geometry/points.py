@@ -49,7 +49,7 @@ class ProjectedPoints:
         """
         m = np.asarray(mask, dtype=bool)
         if m.shape == self.image_shape:
-            return self.points_cam[m.reshape(-1)[self.pixels]]
+            return self.points_cam[m.reshape(-1).take(self.pixels)]
         h, w = m.shape
         ok = (self.rows < h) & (self.cols < w)
         hit = np.zeros(self.rows.shape, dtype=bool)
@@ -72,18 +72,17 @@ def _project_rows(xyz: np.ndarray, k: Intrinsics, min_z_m: float) -> ProjectedPo
     Each test narrows the points the next one computes on (most of a scan is behind the camera
     or beside the image), with the same per-point arithmetic as projecting them all.
     """
-    x, y, z = xyz
-    idx = np.flatnonzero(z > min_z_m)
-    iz = 1.0 / z[idx]
-    u = k.fx * x[idx] * iz + k.cx
-    keep = (u >= 0) & (u < k.width)
-    idx, iz, u = idx[keep], iz[keep], u[keep]
-    v = k.fy * y[idx] * iz + k.cy
-    keep = (v >= 0) & (v < k.height)
-    idx, u, v = idx[keep], u[keep], v[keep]
+    idx = np.flatnonzero(xyz[2] > min_z_m)
+    iz = 1.0 / xyz[2].take(idx)
+    u = k.fx * xyz[0].take(idx) * iz + k.cx
+    keep = np.flatnonzero((u >= 0) & (u < k.width))
+    idx, iz, u = idx.take(keep), iz.take(keep), u.take(keep)
+    v = k.fy * xyz[1].take(idx) * iz + k.cy
+    keep = np.flatnonzero((v >= 0) & (v < k.height))
+    idx, u, v = idx.take(keep), u.take(keep), v.take(keep)
     # u, v >= 0 here, so truncation is floor
     return ProjectedPoints(
-        xyz[:, idx].T, v.astype(np.int64), u.astype(np.int64), (k.height, k.width)
+        xyz.take(idx, axis=1).T, v.astype(np.int64), u.astype(np.int64), (k.height, k.width)
     )
 
 
@@ -147,7 +146,7 @@ def depth_candidates(
     """
     d = np.asarray(depth)
     idx = np.flatnonzero(np.asarray(mask, dtype=bool).reshape(-1))  # row-major pixel indices
-    z = d.reshape(-1)[idx]
+    z = d.reshape(-1).take(idx)
     # float64 bounds compare exactly as on float64 depth; z >= min_m > 0 already excludes NaN,
     # -inf and 0, and z <= max_m excludes +inf
     lo, hi = np.float64(min_m), np.float64(max_m)
@@ -157,9 +156,13 @@ def depth_candidates(
     idx, z = idx[valid], z[valid]
     if z.size > max_points:
         keep = regular_stride(z.size, max_points)
-        idx, z = idx[keep], z[keep]
+        idx, z = idx.take(keep), z.take(keep)
     z = z.astype(np.float64)
-    rows, cols = np.divmod(idx, d.shape[1])
+    # row and column as exact floats, without integer division: (idx + 0.5) / W lies at least
+    # 0.5 / W inside its row's interval, far beyond rounding for any image size
+    f = idx.astype(np.float64)
+    rows = np.floor((f + 0.5) / d.shape[1])
+    cols = f - rows * d.shape[1]
     k = intrinsics
     x = (cols + 0.5 - k.cx) * z / k.fx
     y = (rows + 0.5 - k.cy) * z / k.fy

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -41,12 +42,16 @@ def add_region(xy: np.ndarray, resolution_m: float) -> Region:
     return Region.from_points(xy, resolution_m)
 
 
+@lru_cache(maxsize=16)
 def disc_kernel(radius_cells: float) -> np.ndarray:
-    """uint8 kernel of the cells whose centre is within ``radius_cells`` of the middle cell."""
+    """uint8 kernel of the cells whose centre is within ``radius_cells`` of the middle cell
+    (read-only: one per radius is kept)."""
     half = math.floor(radius_cells + _EPS)
     off = np.arange(-half, half + 1)
     dx, dy = np.meshgrid(off, off)
-    return (dx * dx + dy * dy <= radius_cells * radius_cells + _EPS).astype(np.uint8)
+    kernel = (dx * dx + dy * dy <= radius_cells * radius_cells + _EPS).astype(np.uint8)
+    kernel.setflags(write=False)
+    return kernel
 
 
 def remove_region(
@@ -72,8 +77,17 @@ def remove_region(
 def _cells(xy: np.ndarray, resolution_m: float) -> np.ndarray:
     """(2, N) lattice cells (i, j) of the finite ground points, duplicates kept."""
     p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    p = p[np.isfinite(p).all(axis=1)]
+    finite = np.isfinite(p)
+    if not finite.all():
+        p = p[finite.all(axis=1)]
     return np.floor(p / resolution_m).astype(np.int64).T
+
+
+def mean_xy(p: np.ndarray) -> np.ndarray:
+    """(2,) mean of (N, 2) points, bitwise equal to ``p.mean(axis=0)``: numpy reduces that axis
+    by adding row after row, which ``add.accumulate`` does too, in half the time on a thousand
+    points (a plain ``sum`` of a column would add pairwise and round differently)."""
+    return np.add.accumulate(p, axis=0)[-1] / p.shape[0]
 
 
 @dataclass(frozen=True)
@@ -89,19 +103,24 @@ def extend_frame(xy: np.ndarray, robot_xy: np.ndarray, robot_yaw: float) -> Exte
     """SPEC's a, r_obj and u. When the robot stands on the anchor (closer than 1 mm), u is the
     robot's heading (ours): the direction it faces is the best guess for "away from it"."""
     p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    a = p.mean(axis=0)
-    r_obj = float(np.sqrt(((p - a) ** 2).sum(axis=1)).max())
+    a = mean_xy(p)
+    dx, dy = p[:, 0] - a[0], p[:, 1] - a[1]
+    r_obj = float(np.sqrt(dx * dx + dy * dy).max())
     d = a - np.asarray(robot_xy, dtype=np.float64)
     n = float(np.hypot(d[0], d[1]))
     u = d / n if n > 1e-3 else np.array([math.cos(robot_yaw), math.sin(robot_yaw)])
     return ExtendFrame(a, r_obj, u)
 
 
-def _box(lo: np.ndarray, hi: np.ndarray, resolution_m: float) -> tuple[int, int, int, int]:
-    """Lattice cells (i0, j0, i1, j1) of the raster covering the box [lo, hi]."""
-    i0, j0 = (int(v) for v in np.floor(lo / resolution_m))
-    i1, j1 = (int(v) for v in np.floor(hi / resolution_m))
-    return i0, j0, i1, j1
+def _box(lo, hi, resolution_m: float) -> tuple[int, int, int, int]:
+    """Lattice cells (i0, j0, i1, j1) of the raster covering the box [lo, hi] (2-sequences;
+    plain floats round exactly as numpy does)."""
+    return (
+        math.floor(lo[0] / resolution_m),
+        math.floor(lo[1] / resolution_m),
+        math.floor(hi[0] / resolution_m),
+        math.floor(hi[1] / resolution_m),
+    )
 
 
 def _centres(a0: int, a1: int, resolution_m: float) -> np.ndarray:
@@ -111,9 +130,11 @@ def _centres(a0: int, a1: int, resolution_m: float) -> np.ndarray:
 
 def _disc(c: np.ndarray, radius_m: float, resolution_m: float) -> tuple[np.ndarray, int, int]:
     """[i - i0, j - j0] raster of the cells whose centre is within ``radius_m`` of ``c``."""
-    i0, j0, i1, j1 = _box(c - radius_m, c + radius_m, resolution_m)
-    dx2 = (_centres(i0, i1, resolution_m) - c[0]) ** 2
-    dy2 = (_centres(j0, j1, resolution_m) - c[1]) ** 2
+    c0, c1 = float(c[0]), float(c[1])
+    lo, hi = (c0 - radius_m, c1 - radius_m), (c0 + radius_m, c1 + radius_m)
+    i0, j0, i1, j1 = _box(lo, hi, resolution_m)
+    dx2 = (_centres(i0, i1, resolution_m) - c0) ** 2
+    dy2 = (_centres(j0, j1, resolution_m) - c1) ** 2
     return dx2[:, None] + dy2[None, :] <= radius_m * radius_m + _EPS, i0, j0
 
 
@@ -126,7 +147,8 @@ def _rectangle(
     corners = np.array(
         [c + sa * half_along_m * u + sv * half_across_m * v for sa in (-1, 1) for sv in (-1, 1)]
     )
-    i0, j0, i1, j1 = _box(corners.min(axis=0), corners.max(axis=0), resolution_m)
+    lo, hi = corners.min(axis=0).tolist(), corners.max(axis=0).tolist()
+    i0, j0, i1, j1 = _box(lo, hi, resolution_m)
     dx = (_centres(i0, i1, resolution_m) - c[0])[:, None]
     dy = (_centres(j0, j1, resolution_m) - c[1])[None, :]
     along = np.abs(dx * u[0] + dy * u[1])
@@ -191,6 +213,10 @@ def extend_region(
     mode = ExtendMode(mode)
     if mode is ExtendMode.AROUND:
         shape = _disc(f.anchor, f.r_obj_m + extent_m, resolution_m)
+        if extent_m > resolution_m / math.sqrt(2.0) + 1e-6:
+            # a footprint cell's centre lies within half a diagonal of a point within r_obj of
+            # the anchor, so inside the disc already: the union would add nothing
+            return Region.from_sorted_keys(raster_keys(*shape), resolution_m)
     elif mode is ExtendMode.ACROSS:
         shape = _rectangle(f.anchor, f.u, width, f.r_obj_m + extent_m, resolution_m)
     else:

@@ -8,6 +8,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial.distance import pdist, squareform
 
 from navpatch.services.geometry.cluster import connected_clusters
+from navpatch.services.geometry.linking import linked_components
 from navpatch.services.geometry.quality import admit, modality_quality, q_pts
 from navpatch.services.geometry.regions import (
     add_region,
@@ -115,3 +116,16 @@ def test_components_equal_all_pairs_components(pts):
     # the same partition: the label pairs form a bijection
     pairs = set(zip(ours.tolist(), ref.tolist(), strict=True))
     assert len(pairs) == len(set(ref.tolist())) == len(set(ours.tolist()))
+
+
+@SETTINGS
+@given(st.lists(blob_points, min_size=1, max_size=5))
+def test_sets_linked_together_have_their_all_pairs_components(sets):
+    # one frame's sets go through the voxel search together; no link may cross between them
+    for pts, ours in zip(sets, linked_components(sets, 0.12), strict=True):
+        if len(pts) < 2:
+            assert ours.tolist() == [0] * len(pts)
+            continue
+        _, ref = connected_components(squareform(pdist(pts)) <= 0.12, directed=False)
+        pairs = set(zip(ours.tolist(), ref.tolist(), strict=True))
+        assert len(pairs) == len(set(ref.tolist())) == len(set(ours.tolist()))

@@ -1,0 +1,134 @@
+"""Geometry's results as bus messages: one ``InstanceObservation`` per detection (SPEC: quality,
+admission), with its modalities' terms and regions.
+
+A region's message is encoded once however many fields carry it (a modality's region is often
+also the admitted and the candidate region). The observation models are validated as usual:
+pydantic's compiled validation costs no more than ``model_construct`` for them (5 vs 7 us).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from navpatch.shared.grid import Region
+from navpatch.shared.messages import (
+    Detection,
+    InstanceObservation,
+    ModalityObservation,
+    RegionMsg,
+)
+from navpatch.shared.schemas import Modality
+
+from .quality import Admission, ModalityQuality
+
+
+@dataclass(frozen=True)
+class Support:
+    """One modality's result for one detection, before it becomes a message."""
+
+    modality: Modality
+    n_cand: int
+    n_clu: int
+    region: Region | None
+    anchor_xy: np.ndarray | None
+
+
+class _RegionMessages:
+    """``RegionMsg`` of each region of one instance, encoded once per distinct region.
+
+    Built with ``model_construct``: the fields are exactly those ``RegionMsg.from_region``
+    computes, whose indices lie in the bounding box by construction, so the validator's scan of
+    them would only repeat what every receiving service does when it decodes the message.
+    """
+
+    def __init__(self) -> None:
+        self._done: dict[int, tuple[Region, dict]] = {}
+
+    def __call__(self, region: Region | None) -> RegionMsg | None:
+        if region is None or region.is_empty:
+            return None
+        entry = self._done.get(id(region))
+        if entry is None:
+            # ``Region.bbox`` and ``RegionMsg.from_region``, cheaper: cells are sorted by key, so
+            # by i first, and the flat index fits the cells' int32 below 2**31 cells
+            i, j = region.cells[:, 0], region.cells[:, 1]
+            i0, j0 = int(i[0]), int(j.min())
+            w, h = int(i[-1]) - i0 + 1, int(j.max()) - j0 + 1
+            if w * h >= 2**31:
+                i, j = i.astype(np.int64), j.astype(np.int64)
+            fields = dict(
+                frame_id=region.frame_id,
+                resolution_m=float(region.resolution_m),
+                i0=i0,
+                j0=j0,
+                width=w,
+                height=h,
+                indices=((j - j0) * w + (i - i0)).astype(np.uint32),
+            )
+            fields["indices"].setflags(write=False)  # shared by the messages of one region
+            entry = self._done[id(region)] = (region, fields)  # keeps the id's region alive
+        return RegionMsg.model_construct(**entry[1])
+
+
+def instance_message(
+    index: int,
+    det: Detection,
+    n_int: int,
+    n_tot: int,
+    supports: list[Support],
+    qualities: list[ModalityQuality],
+    admission: Admission,
+) -> InstanceObservation:
+    """The observation of one detection: per-modality terms and regions, the admitted region,
+    the candidate region (union of every modality's region, for association) and the anchor of
+    the best modality with a region."""
+    msg = _RegionMessages()
+    modalities = [
+        ModalityObservation(
+            modality=s.modality,
+            n_tot_px=n_tot,
+            n_int_px=n_int,
+            n_cand=s.n_cand,
+            n_clu=s.n_clu,
+            q_bnd=q.q_bnd,
+            q_pts=q.q_pts,
+            q_clu=q.q_clu,
+            q=q.q,
+            passed=ok,
+            region=msg(s.region),
+        )
+        for s, q, ok in zip(supports, qualities, admission.passed, strict=True)
+    ]
+    with_region = [
+        (q.q, k)
+        for k, (q, s) in enumerate(zip(qualities, supports, strict=True))
+        if s.region is not None and not s.region.is_empty
+    ]
+    candidate: Region | None = None
+    if [k for _, k in with_region] == [k for k, ok in enumerate(admission.passed) if ok]:
+        candidate = admission.region  # every modality with a region passed: the same union
+    else:
+        for _, k in with_region:
+            r = supports[k].region
+            candidate = r if candidate is None else candidate.union(r)
+    anchor = None
+    if with_region:
+        best = max(with_region, key=lambda e: (e[0], -e[1]))[1]  # best q, first on a tie
+        anchor = tuple(float(v) for v in supports[best].anchor_xy)
+    return InstanceObservation(
+        detection_index=index,
+        category=det.category,
+        phrase=det.phrase,
+        action=det.action,
+        mode=det.mode,
+        extent=det.extent,
+        score=det.score,
+        modalities=modalities,
+        admitted=admission.admitted,
+        region=msg(admission.region),
+        candidate_region=msg(candidate),
+        weight=admission.weight,
+        anchor_xy=anchor,
+    )
