@@ -60,25 +60,24 @@ def _select(p: np.ndarray, labels: np.ndarray, dist: np.ndarray, min_points: int
     """Drop small clusters of labelled points and select the nearest by median distance;
     ``dist``: each point's distance to the camera."""
     n = labels.size
-    if n >= max(min_points, 1) and not labels.any():
+    if n == 0:
+        return Clusters(labels, np.zeros(0, dtype=np.int64), np.zeros(0), -1)
+    if n >= min_points and not labels.any():
         # one cluster: the (cluster, distance) key below is the distance itself
         ds = np.sort(dist)
         median = 0.5 * (ds[(n - 1) // 2] + ds[n // 2])
         return Clusters(np.zeros(n, dtype=np.int64), np.array([n]), np.array([median]), 0)
-    counts = np.bincount(labels) if n else np.zeros(0, dtype=np.int64)
+    counts = np.bincount(labels)
     keep = counts >= min_points
-    remap = np.full(counts.size, -1, dtype=np.int64)
-    remap[keep] = np.arange(int(keep.sum()))
-    kept = remap[labels] if n else labels
-    k = int(keep.sum())
+    sizes = counts[keep]  # points per kept cluster, in label order
+    k = sizes.size
+    kept = np.where(keep, np.cumsum(keep) - 1, -1).take(labels)
     if k == 0:
-        empty = np.zeros(0, dtype=np.int64)
-        return Clusters(kept, empty, np.zeros(0), -1)
+        return Clusters(kept, sizes, np.zeros(0), -1)
     sel = kept >= 0
     lab, dist = kept[sel], dist[sel]
     # sort by (cluster, distance) with one float key: distances lie in [0, max + 1)
     ds = dist[np.argsort(lab * (float(dist.max()) + 1.0) + dist)]
-    sizes = np.bincount(lab, minlength=k)
     starts = np.cumsum(sizes) - sizes
     medians = 0.5 * (ds[starts + (sizes - 1) // 2] + ds[starts + sizes // 2])
     best = int(np.lexsort((np.arange(k), -sizes, medians))[0])

@@ -22,7 +22,7 @@ set has its own block of voxel keys, padded by two voxels on every side so that 
 offset leaves it, and the voxel graph simply has no edge between blocks. The work per point is
 the same as set by set, but the fixed cost of some 60 numpy calls is paid once per frame instead
 of once per set. On the benchmark frame (8 sets, 7200 points, 2-core machine) clustering and
-selection take about 1.7 ms together, against 2.1-2.9 ms set by set and 3.4 ms for the former
+selection take about 1.3 ms together, against 2.0 ms set by set and 2.5 ms for the former
 search (``cKDTree`` pairs of representatives, then ``sparse_distance_matrix`` per part).
 
 Neighbours are looked up in a dense voxel-id grid when it is small, otherwise by binary search in
