@@ -27,9 +27,10 @@ from functools import cached_property
 
 import numpy as np
 
+from navpatch.shared.camera import intrinsics_from_fov, level_mount, pixel_rays
 from navpatch.shared.messages import DepthImage, LidarScan, Pose, RgbImage
 from navpatch.shared.schemas import Intrinsics, Transform
-from navpatch.synthetic.sensors import GOLDEN_ANGLE, OPTICAL_IN_BASE
+from navpatch.synthetic.sensors import GOLDEN_ANGLE
 
 from .world import SimWorld
 
@@ -58,31 +59,18 @@ class SimCamera:
 
     @cached_property
     def intrinsics(self) -> Intrinsics:
-        return Intrinsics(
-            fx=(self.width / 2) / math.tan(math.radians(self.hfov_deg) / 2),
-            fy=(self.height / 2) / math.tan(math.radians(self.vfov_deg) / 2),
-            cx=self.width / 2,
-            cy=self.height / 2,
-            width=self.width,
-            height=self.height,
-        )
+        return intrinsics_from_fov(self.width, self.height, self.hfov_deg, self.vfov_deg)
 
     @cached_property
     def extrinsic(self) -> Transform:
         """Optical frame pose in base_link."""
-        m = np.eye(4)
-        m[:3, :3] = OPTICAL_IN_BASE
-        m[:3, 3] = self.mount_xyz
-        return Transform.from_matrix(m)
+        return level_mount(self.mount_xyz)
 
     @cached_property
     def rays(self) -> np.ndarray:
         """(H*W, 3) optical-frame rays (x/z, y/z, 1) through the pixel centres: a ray's
         parameter is its z-depth."""
-        k = self.intrinsics
-        v, u = np.mgrid[0 : self.height, 0 : self.width].astype(np.float64)
-        x, y = (u + 0.5 - k.cx) / k.fx, (v + 0.5 - k.cy) / k.fy
-        return np.stack([x.ravel(), y.ravel(), np.ones(x.size)], axis=1)
+        return pixel_rays(self.intrinsics)
 
     @cached_property
     def ray_norms(self) -> np.ndarray:

@@ -18,6 +18,7 @@ from functools import cached_property
 
 import numpy as np
 
+from navpatch.shared.camera import intrinsics_from_fov, level_mount, pixel_rays
 from navpatch.shared.schemas import Intrinsics, Transform
 
 from .world import ROOM, Snapshot
@@ -25,8 +26,6 @@ from .world import ROOM, Snapshot
 GOLDEN_ANGLE = math.pi * (3.0 - math.sqrt(5.0))
 """Azimuth step of the spiral pattern (radians); successive rays never line up."""
 
-OPTICAL_IN_BASE = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
-"""Rotation of a level, forward-looking optical frame (z fwd, x right, y down) into base_link."""
 
 FLOOR_RGB = (128, 126, 120)
 WALL_RGB = (196, 188, 170)
@@ -58,32 +57,18 @@ class Camera:
     def intrinsics(self) -> Intrinsics:
         """Pixel (c, r) spans u in [c, c+1), v in [r, r+1) (the geometry stage's convention); the
         optical axis passes through the image centre."""
-        return Intrinsics(
-            fx=(self.width / 2) / math.tan(math.radians(self.hfov_deg) / 2),
-            fy=(self.height / 2) / math.tan(math.radians(self.vfov_deg) / 2),
-            cx=self.width / 2,
-            cy=self.height / 2,
-            width=self.width,
-            height=self.height,
-        )
+        return intrinsics_from_fov(self.width, self.height, self.hfov_deg, self.vfov_deg)
 
     @cached_property
     def extrinsic(self) -> Transform:
         """Optical frame pose in base_link."""
-        m = np.eye(4)
-        m[:3, :3] = OPTICAL_IN_BASE
-        m[:3, 3] = self.mount_xyz
-        return Transform.from_matrix(m)
+        return level_mount(self.mount_xyz)
 
     @cached_property
     def _rays(self) -> np.ndarray:
         """(3, H*W) float32 optical-frame rays (x/z, y/z, 1), rows of components: a ray's
         parameter is its z-depth."""
-        k = self.intrinsics
-        v, u = np.mgrid[0 : self.height, 0 : self.width].astype(np.float64)
-        x = (u + 0.5 - k.cx) / k.fx  # through the pixel centre
-        y = (v + 0.5 - k.cy) / k.fy
-        return np.stack([x, y, np.ones_like(x)]).reshape(3, -1).astype(np.float32)
+        return np.ascontiguousarray(pixel_rays(self.intrinsics).T, dtype=np.float32)
 
     @cached_property
     def _ray_norms(self) -> np.ndarray:
