@@ -8,6 +8,7 @@ tolerance. All times are the messages' sensor stamps.
 from __future__ import annotations
 
 import bisect
+import math
 
 import numpy as np
 
@@ -15,16 +16,27 @@ from .messages import Pose
 from .schemas import Transform
 
 
-def slerp(q0: np.ndarray, q1: np.ndarray, f: float) -> np.ndarray:
-    """Spherical-linear interpolation of unit quaternions (x, y, z, w), shortest arc."""
-    dot = float(np.dot(q0, q1))
-    if dot < 0:
+def slerp(q0: np.ndarray, q1: np.ndarray, a: float) -> np.ndarray:
+    """Spherical linear interpolation of unit quaternions (x, y, z, w), shortest arc."""
+    q0 = np.asarray(q0, dtype=np.float64)
+    q1 = np.asarray(q1, dtype=np.float64)
+    dot = float(q0 @ q1)
+    if dot < 0.0:
         q1, dot = -q1, -dot
-    if dot > 0.9995:
-        q = q0 + f * (q1 - q0)
-        return q / np.linalg.norm(q)
-    theta = np.arccos(dot)
-    return (np.sin((1 - f) * theta) * q0 + np.sin(f * theta) * q1) / np.sin(theta)
+    if dot > 0.9995:  # nearly parallel: normalised lerp is exact to rounding
+        q = q0 + a * (q1 - q0)
+    else:
+        theta = math.acos(min(dot, 1.0))
+        q = (math.sin((1 - a) * theta) * q0 + math.sin(a * theta) * q1) / math.sin(theta)
+    return q / np.linalg.norm(q)
+
+
+def interpolate_pose(t: float, s0: float, p0: Transform, s1: float, p1: Transform) -> Transform:
+    """Pose at ``t`` between samples at ``s0 <= t <= s1``: lerp translation, slerp rotation."""
+    a = 0.0 if s1 <= s0 else min(max((t - s0) / (s1 - s0), 0.0), 1.0)
+    t0, t1 = np.asarray(p0.translation), np.asarray(p1.translation)
+    q = slerp(np.asarray(p0.rotation), np.asarray(p1.rotation), a)
+    return Transform(translation=tuple(t0 + a * (t1 - t0)), rotation=tuple(q))
 
 
 class PoseHistory:
@@ -57,12 +69,7 @@ class PoseHistory:
         if i < len(s) and abs(s[i] - stamp) <= 1e-9:
             return self._poses[i]
         if 0 < i < len(s):
-            t0, t1 = s[i - 1], s[i]
-            f = (stamp - t0) / (t1 - t0)
-            a, b = self._poses[i - 1], self._poses[i]
-            tr = (1 - f) * np.array(a.translation) + f * np.array(b.translation)
-            q = slerp(np.array(a.rotation), np.array(b.rotation), f)
-            return Transform(translation=tuple(tr), rotation=tuple(q))
+            return interpolate_pose(stamp, s[i - 1], self._poses[i - 1], s[i], self._poses[i])
         j = 0 if i == 0 else len(s) - 1
         return self._poses[j] if abs(s[j] - stamp) <= self.tolerance_s else None
 

@@ -31,10 +31,9 @@ from collections import Counter
 from dataclasses import dataclass
 from typing import Generic, TypeVar
 
-import numpy as np
-
 from navpatch.shared.messages import DepthImage, Detections, LidarScan, Pose
 from navpatch.shared.schemas import Transform
+from navpatch.shared.timeline import interpolate_pose
 
 from .config import GeometryConfig
 
@@ -94,29 +93,6 @@ class StampedBuffer(Generic[T]):
             return after, after
         before = (self.stamps[k - 1], self.items[k - 1]) if k > 0 else None
         return before, after
-
-
-def slerp(q0: np.ndarray, q1: np.ndarray, a: float) -> np.ndarray:
-    """Spherical linear interpolation of unit quaternions (x, y, z, w), shortest arc."""
-    q0 = np.asarray(q0, dtype=np.float64)
-    q1 = np.asarray(q1, dtype=np.float64)
-    dot = float(q0 @ q1)
-    if dot < 0.0:
-        q1, dot = -q1, -dot
-    if dot > 0.9995:  # nearly parallel: normalised lerp is exact to rounding
-        q = q0 + a * (q1 - q0)
-    else:
-        theta = math.acos(min(dot, 1.0))
-        q = (math.sin((1 - a) * theta) * q0 + math.sin(a * theta) * q1) / math.sin(theta)
-    return q / np.linalg.norm(q)
-
-
-def interpolate_pose(t: float, s0: float, p0: Transform, s1: float, p1: Transform) -> Transform:
-    """Pose at ``t`` between samples at ``s0 <= t <= s1``: lerp translation, slerp rotation."""
-    a = 0.0 if s1 <= s0 else min(max((t - s0) / (s1 - s0), 0.0), 1.0)
-    t0, t1 = np.asarray(p0.translation), np.asarray(p1.translation)
-    q = slerp(np.asarray(p0.rotation), np.asarray(p1.rotation), a)
-    return Transform(translation=tuple(t0 + a * (t1 - t0)), rotation=tuple(q))
 
 
 @dataclass(frozen=True)

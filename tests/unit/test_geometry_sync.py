@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from navpatch.services.geometry.config import GeometryConfig
-from navpatch.services.geometry.sync import FrameSync, StampedBuffer, interpolate_pose, slerp
+from navpatch.services.geometry.sync import FrameSync, StampedBuffer
 from navpatch.shared.messages import (
     DepthImage,
     Detection,
@@ -17,6 +17,7 @@ from navpatch.shared.messages import (
     Pose,
 )
 from navpatch.shared.schemas import Action, Intrinsics, Transform
+from navpatch.shared.timeline import interpolate_pose, slerp
 
 K = Intrinsics(fx=10.0, fy=10.0, cx=2.0, cy=2.0, width=4, height=4)
 
