@@ -89,10 +89,12 @@ def test_markdown_holds_the_papers_figures(smoke):
 
 
 def test_a_crashing_and_a_hung_trial_are_recorded_as_failed():
-    mixed_a = str(shipped_layouts()["mixed_a"])
+    # geometric-only on REMOVE-focused stays behind the curtain until its sim timeout (tens of
+    # seconds of wall time), so it is always still running when the 1.5 s wall limit fires
+    remove = str(shipped_layouts()["remove_focused"])
     tasks = [
         TrialTask("/nonexistent/layout.yaml", "Nowhere", "navpatch", 0, 0, 5.0),
-        TrialTask(mixed_a, "Mixed-A", "navpatch", 0, 0, 60.0),  # stopped by the wall limit
+        TrialTask(remove, "REMOVE-focused", "geometric-only", 0, 0, 60.0),  # stopped by the limit
     ]
     missing, hung = run_pool(tasks, workers=1, wall_limit_s=1.5)
     assert "no layout file" in missing["error"] and missing["record"] is None
