@@ -151,8 +151,16 @@ def _worker_init() -> None:
     logging.basicConfig(level=logging.ERROR)
 
 
+class WallLimitExceeded(BaseException):
+    """Raised by the alarm in a trial that ran past its wall-clock limit.
+
+    A ``BaseException``, so that the services' own ``except Exception`` guards (which keep a
+    node alive through a handler bug) cannot swallow it and let the trial run on.
+    """
+
+
 def _on_alarm(signum, frame):
-    raise TimeoutError("trial exceeded its wall-clock limit")
+    raise WallLimitExceeded("trial exceeded its wall-clock limit")
 
 
 def run_task(task: TrialTask, wall_limit_s: float | None = None) -> Result:
@@ -170,7 +178,7 @@ def run_task(task: TrialTask, wall_limit_s: float | None = None) -> Result:
             spec = TrialSpec(layout=task.source, **same)
             result = run_trial(spec, Path(tmp))
         out |= {"record": record_to_dict(result.record), "sim_time_s": result.sim_time_s}
-    except Exception as exc:  # a trial's crash is data, not the end of the run
+    except (Exception, WallLimitExceeded) as exc:  # a trial's crash is data, not the end
         out["error"] = "".join(traceback.format_exception_only(exc)).strip()
         out["traceback"] = traceback.format_exc()
     finally:
