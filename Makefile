@@ -11,7 +11,10 @@ venv: $(VENV)/.installed
 $(VENV)/.installed: pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev,sim]'
+	# torch pinned exactly: 2.13.0 is the CPU wheel on this machine's index (any other request
+	# resolves to a multi-GB CUDA build); the grounding extra then finds it already installed
+	$(BIN)/python -m pip install --quiet torch==2.13.0
+	$(BIN)/python -m pip install --quiet -e '.[dev,sim,grounding]'
 	touch $@
 
 demo: venv

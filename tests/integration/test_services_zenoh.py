@@ -56,7 +56,10 @@ def test_garbage_then_good_frames_over_zenoh(synthetic):
     n_garbage = len(garbage(seed=3, n=5))
     for service, inputs in INPUTS.items():
         c = beats[service].counters
-        assert c["rejected"] == n_garbage * len(inputs), (service, c)
+        # a loaded machine may also make a good scan arrive after fusion's fail-safe ticked past
+        # it (patches silent for 2 s of sensor time): a legitimate rejection, but not garbage
+        garbage_rejected = c["rejected"] - c.get("rejected.stamp_out_of_order", 0)
+        assert garbage_rejected == n_garbage * len(inputs), (service, c)
         assert c.get("errors", 0) == 0, (service, c)
         assert c["processed"] > 0, (service, c)
     assert len([ps for ps in rec.patch_sets if ps.image_seq >= 0]) == 40
