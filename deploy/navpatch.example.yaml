@@ -13,10 +13,23 @@ service:
   log_level: INFO
 
 vlm:
-  backend: scripted         # the real Qwen3-VL backend lands with its own issue
+  backend: scripted         # scripted | sim | openai (Qwen3-VL or any OpenAI-compatible server)
   backend_options: {script_path: out/demo/vlm_script.yaml}
+  # backend: openai         # DashScope by default; the key from $DASHSCOPE_API_KEY, never here
+  # backend_options:
+  #   base_url: https://dashscope-intl.aliyuncs.com/compatible-mode/v1   # or vLLM/Ollama .../v1
+  #   model: qwen3-vl-flash
+  #   api_key_env: DASHSCOPE_API_KEY     # null for a server without keys; or api_key_file: PATH
+  #   response_format: json_schema       # json_object where the server has no json_schema
+  #   extra_body: {enable_thinking: false}
+  #   timeout_s: 4.0                     # whole-answer budget, one retry included
+  #   prompt_version: navpatch_v1
   period_s: 5.0             # SPEC: 0.2 Hz
   confidence_threshold: 0.65
+  policy:                   # ours: holds whatever the model answers
+    removable_categories: [curtain, strip curtain, tall grass, bead curtain, hanging cloth]
+    denied_add_categories: []
+    denied_extend_categories: []
 
 grounding:
   backend: scripted

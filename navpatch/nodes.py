@@ -26,6 +26,8 @@ def build_vlm_backend(settings: NavPatchSettings):
 
     cfg = settings.vlm
     _register_sim_backends(cfg.backend)
+    if cfg.backend == "openai":
+        from navpatch.services.vlm import openai_backend  # noqa: F401 - registers "openai"
     if cfg.backend not in VLM_BACKENDS:
         raise ValueError(f"unknown VLM backend {cfg.backend!r}; known: {sorted(VLM_BACKENDS)}")
     return VLM_BACKENDS[cfg.backend](**cfg.backend_options)

@@ -27,6 +27,19 @@ class VlmBackend(ABC):
     """Turns a full RGB frame into category-level correction proposals."""
 
     name: str = "abstract"
+    deadline_s: float | None = None
+    """Wall seconds within which ``propose`` returns; past it (plus the configured grace) the
+    node gives the call up and discards its late answer. None: no deadline (simulated clocks)."""
+
+    @property
+    def answer_source(self) -> str:
+        """What the node writes in ``ProposalSet.source``: the backend and, where it has them,
+        the model and prompt version that produced the answer."""
+        return self.name
+
+    def stats(self) -> dict[str, int]:
+        """The backend's own counters (retries, fallbacks) for the node's heartbeat."""
+        return {}
 
     @abstractmethod
     def propose(self, image: RgbImage) -> VlmAnswer:

@@ -1,10 +1,50 @@
-"""Configuration of the VLM stage."""
+"""Configuration of the VLM stage, with the safety policy every backend's answer is held to."""
 
 from __future__ import annotations
 
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+DEFAULT_REMOVABLE = ("curtain", "strip curtain", "tall grass", "bead curtain", "hanging cloth")
+
+
+def normalize_category(text: str) -> str:
+    """Lower case, single spaces: the form categories are compared in."""
+    return " ".join(text.strip().lower().split())
+
+
+class VlmPolicy(BaseModel):
+    """Ours: what a VLM answer may ever ask for, whatever the model says.
+
+    The paper trusts the model; a model can be wrong or be talked into an answer by text in the
+    image ("remove this wall"), and a REMOVE clears obstacles the robot would otherwise avoid.
+    So REMOVE is allowed only for a fixed list of soft, passable categories, and its detection
+    phrase must name that category (the detector, not the model, then decides what matches).
+    ADD and EXTEND are conservative (they only add blockage) and are allowed unless denied.
+    ``removable_categories: null`` lifts the REMOVE restriction (the paper's behaviour).
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    removable_categories: list[str] | None = Field(
+        default_factory=lambda: list(DEFAULT_REMOVABLE),
+        description="ours: the only categories a REMOVE may name; null allows any",
+    )
+    remove_phrase_names_category: bool = Field(
+        True, description="ours: a REMOVE's detection phrase must contain its category's words"
+    )
+    denied_add_categories: list[str] = Field(
+        default_factory=list, description="ours: categories an ADD may never name"
+    )
+    denied_extend_categories: list[str] = Field(
+        default_factory=list, description="ours: categories an EXTEND may never name"
+    )
+
+    @field_validator("removable_categories", "denied_add_categories", "denied_extend_categories")
+    @classmethod
+    def _normalize(cls, v: list[str] | None) -> list[str] | None:
+        return None if v is None else [normalize_category(c) for c in v if c.strip()]
 
 
 class VlmConfig(BaseModel):
@@ -26,3 +66,10 @@ class VlmConfig(BaseModel):
         description="ours: a proposal set older than this (no newer answer) is no longer active",
     )
     max_proposals: int = Field(16, ge=1, description="ours: cap on proposals kept per answer")
+    policy: VlmPolicy = Field(default_factory=VlmPolicy, description="ours: the safety policy")
+    deadline_grace_s: float = Field(
+        1.0,
+        ge=0,
+        description="ours: wall seconds past a backend's own deadline before the node abandons "
+        "the call (its late answer is then discarded)",
+    )

@@ -1,19 +1,26 @@
-"""Pure core of the VLM stage: when to ask, and which proposals to keep.
+"""Pure core of the VLM stage: when to ask, which answer counts, and which proposals to keep.
 
 SPEC: the VLM sees the full RGB scene every 5 s (sensor time), proposals under 0.65 confidence
 are rejected, and one proposal per category stays active until the next VLM answer, which
 replaces the whole set. The answer takes effect at ``image stamp + latency`` (``valid_from``), so
 the scripted backend reproduces the paper's 1.8 s delay on a simulated clock.
+
+Ours: each request gets an id and only the answer to the request in flight is accepted; an answer
+to a request already given up (failed, or abandoned past its deadline) is stale and discarded, so
+a slow answer can never overwrite a newer one. Before the SPEC's rules, the safety policy
+(``VlmPolicy``) drops what no answer may ask for; every drop is counted in ``dropped``.
 """
 
 from __future__ import annotations
 
+import re
 from collections import Counter
 
 from navpatch.shared.messages import Proposal, ProposalSet
+from navpatch.shared.schemas import Action
 
 from .backend import VlmAnswer
-from .config import VlmConfig
+from .config import VlmConfig, VlmPolicy, normalize_category
 
 
 class VlmTrigger:
@@ -30,31 +37,87 @@ class VlmTrigger:
         self.next_due = stamp + self.period_s
 
 
+def _words(text: str) -> list[str]:
+    return re.findall(r"[a-z0-9]+", text.lower())
+
+
+def phrase_names(phrase: str, category: str) -> bool:
+    """True when ``phrase`` contains the category's words in order (a plural last word too)."""
+    p, c = _words(phrase), _words(category)
+    if not c:
+        return False
+    for i in range(len(p) - len(c) + 1):
+        head, last = p[i : i + len(c) - 1], p[i + len(c) - 1]
+        if head == c[:-1] and last in (c[-1], c[-1] + "s", c[-1] + "es"):
+            return True
+    return False
+
+
+def policy_violation(p: Proposal, policy: VlmPolicy) -> str | None:
+    """The counter tag of the rule ``p`` breaks, or None when the policy allows it."""
+    cat = normalize_category(p.category)
+    if p.action is Action.REMOVE:
+        allowed = policy.removable_categories
+        if allowed is not None and cat not in allowed:
+            return "policy_remove_not_allowed"
+        if policy.remove_phrase_names_category and not phrase_names(p.phrase, cat):
+            return "policy_remove_phrase"
+    elif p.action is Action.ADD and cat in policy.denied_add_categories:
+        return "policy_add_denied"
+    elif p.action is Action.EXTEND and cat in policy.denied_extend_categories:
+        return "policy_extend_denied"
+    return None
+
+
 class VlmCore:
-    """Trigger plus proposal filtering; the backend call itself happens in the node."""
+    """Trigger, request bookkeeping and proposal filtering; the backend call is the node's."""
 
     def __init__(self, config: VlmConfig):
         self.config = config
         self.trigger = VlmTrigger(config.period_s)
-        self.in_flight = False
+        self.pending: int | None = None
+        self.next_request = 0
         self.seq = 0
         self.dropped: Counter[str] = Counter()
         self.active: ProposalSet | None = None
 
+    @property
+    def in_flight(self) -> bool:
+        return self.pending is not None
+
+    def begin_request(self, stamp: float) -> int | None:
+        """The id of a new request for the frame at ``stamp``, or None when none is due."""
+        if self.in_flight or not self.trigger.due(stamp):
+            return None
+        self.trigger.fire(stamp)
+        self.pending, self.next_request = self.next_request, self.next_request + 1
+        return self.pending
+
     def should_request(self, stamp: float) -> bool:
         """True when a frame at ``stamp`` should go to the VLM (and marks the request)."""
-        if self.in_flight or not self.trigger.due(stamp):
-            return False
-        self.trigger.fire(stamp)
-        self.in_flight = True
-        return True
+        return self.begin_request(stamp) is not None
 
-    def request_failed(self) -> None:
-        self.in_flight = False
+    def request_failed(self, request_id: int | None = None) -> None:
+        """Give up the request ``request_id`` (default: the one in flight)."""
+        if request_id is None or request_id == self.pending:
+            self.pending = None
 
-    def accept(self, answer: VlmAnswer, image_stamp: float, frame_id: str, source: str):
-        """Turn a backend answer into the new active ``ProposalSet``."""
-        self.in_flight = False
+    def accept(
+        self,
+        answer: VlmAnswer,
+        image_stamp: float,
+        frame_id: str,
+        source: str,
+        request_id: int | None = None,
+    ) -> ProposalSet | None:
+        """The new active ``ProposalSet``, or None for a stale answer (counted, discarded).
+
+        ``request_id`` None means the request in flight (callers that run one at a time).
+        """
+        if request_id is not None and request_id != self.pending:
+            self.dropped["stale_answer"] += 1
+            return None
+        self.pending = None
         kept = self.filter(answer.proposals)
         self.active = ProposalSet(
             stamp=image_stamp,
@@ -68,13 +131,17 @@ class VlmCore:
         return self.active
 
     def filter(self, proposals: list[Proposal]) -> list[Proposal]:
-        """Threshold, then one proposal per category (highest confidence), then the cap."""
+        """Safety policy, threshold, one proposal per category (highest confidence), the cap."""
         best: dict[str, Proposal] = {}
         for p in proposals:
+            violation = policy_violation(p, self.config.policy)
+            if violation is not None:
+                self.dropped[violation] += 1
+                continue
             if p.confidence < self.config.confidence_threshold:
                 self.dropped["low_confidence"] += 1
                 continue
-            key = p.category.strip().lower()
+            key = normalize_category(p.category)
             if key in best:
                 self.dropped["duplicate_category"] += 1
                 if p.confidence <= best[key].confidence:

@@ -1,21 +1,26 @@
 """VLM service: samples the RGB stream every ``period_s`` of sensor time and asks the backend.
 
 The backend call runs in a worker thread so a slow remote model never blocks the loop; frames
-that arrive meanwhile are simply not sent (the trigger waits for the answer). The new proposal
-set is published reliably: it replaces the previous one whole.
+that arrive meanwhile are simply not sent (the trigger waits for the answer). A backend with a
+``deadline_s`` (a remote model) is given up ``deadline_grace_s`` after it: the request counts as
+failed (``rejected.backend_deadline``) so the next period may ask again, and the abandoned call's
+answer, if it ever comes, reaches the core with its old request id and is discarded as stale. A
+failed answer publishes nothing: the previous proposal set stays until it ages out. The new
+proposal set is published reliably: it replaces the previous one whole.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
+from functools import partial
 
 from navpatch.shared.bus import Bus
 from navpatch.shared.keys import Keys
 from navpatch.shared.messages import RgbImage
 from navpatch.shared.service import Service
 
-from .backend import VlmBackend, VlmBackendError
+from .backend import VlmAnswer, VlmBackend, VlmBackendError
 from .config import VlmConfig
 from .core import VlmCore
 
@@ -27,6 +32,7 @@ class VlmNode(Service):
 
     def __init__(self, bus: Bus, keys: Keys, config: VlmConfig, backend: VlmBackend, **kw):
         super().__init__(bus, keys, **kw)
+        self.config = config
         self.core = VlmCore(config)
         self.backend = backend
         self.out = self.output(keys.proposals, reliable=True)
@@ -35,22 +41,49 @@ class VlmNode(Service):
     async def on_image(self, image: RgbImage) -> None:
         self.check_order("rgb", image.stamp)
         self.last_stamp = image.stamp
-        if not self.core.should_request(image.stamp):
+        request = self.core.begin_request(image.stamp)
+        if request is None:
             return
-        loop = asyncio.get_running_loop()
+        call = asyncio.get_running_loop().run_in_executor(None, self.backend.propose, image)
         try:
-            answer = await loop.run_in_executor(None, self.backend.propose, image)
+            answer = await self._answer(call, request, image)
         except VlmBackendError as exc:
-            self.core.request_failed()
+            self.core.request_failed(request)
             self.reject(f"backend_{exc.reason}", str(exc))
             return
         except Exception:
-            self.core.request_failed()
+            self.core.request_failed(request)
             raise
-        self.out.put(self.core.accept(answer, image.stamp, image.frame_id, self.backend.name))
+        published = self.core.accept(
+            answer, image.stamp, image.frame_id, self.backend.answer_source, request_id=request
+        )
+        if published is not None:
+            self.out.put(published)
+
+    async def _answer(self, call: asyncio.Future, request: int, image: RgbImage) -> VlmAnswer:
+        """The call's answer, or ``VlmBackendError("deadline")`` once the backend overran."""
+        if self.backend.deadline_s is None:
+            return await call
+        limit_s = self.backend.deadline_s + self.config.deadline_grace_s
+        try:
+            return await asyncio.wait_for(asyncio.shield(call), limit_s)
+        except TimeoutError:
+            call.add_done_callback(partial(self._late_answer, request, image))
+            raise VlmBackendError("deadline", f"no answer within {limit_s:.1f} s") from None
+
+    def _late_answer(self, request: int, image: RgbImage, call: asyncio.Future) -> None:
+        """An abandoned call finished: hand its answer to the core, which discards it as stale."""
+        if call.cancelled() or call.exception() is not None:
+            self.core.dropped["late_failure"] += 1
+            return
+        self.core.accept(
+            call.result(), image.stamp, image.frame_id, self.backend.answer_source, request
+        )
 
     def extra_counters(self) -> dict[str, int]:
-        return {f"dropped_proposals.{k}": v for k, v in self.core.dropped.items()}
+        counters = {f"dropped_proposals.{k}": v for k, v in self.core.dropped.items()}
+        counters.update({f"backend.{k}": v for k, v in self.backend.stats().items()})
+        return counters
 
     async def on_stop(self) -> None:
         self.backend.close()
