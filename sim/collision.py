@@ -150,6 +150,42 @@ def polygon_intersects_disc(
     return polygon_disc_distance(polygon, disc) <= tol_m
 
 
+def _bound(shape: Shape) -> tuple[float, float, float]:
+    """A circle (x, y, radius) enclosing ``shape``: cheap lower bounds for the nearest search."""
+    if isinstance(shape, Disc):
+        return shape.x, shape.y, shape.radius
+    v = np.asarray(shape, dtype=np.float64).reshape(-1, 2)
+    c = v.mean(axis=0)
+    return float(c[0]), float(c[1]), float(np.sqrt(((v - c) ** 2).sum(axis=1).max()))
+
+
+def _nearest_hits(fp: np.ndarray, shapes: Shapes | None, tol_m: float) -> tuple[list[Any], float]:
+    """(ids of the shapes within ``tol_m`` of ``fp``, the smallest distance), exactly.
+
+    Shapes go in order of their enclosing circles' gap to the footprint's, a lower bound on
+    the true distance; the search stops once that bound exceeds both the tolerance and the
+    nearest distance found, so far shapes never reach the exact polygon test.
+    """
+    items = _items(shapes)
+    if not items:
+        return [], math.inf
+    fx, fy, fr = _bound(fp)
+    bounds = []
+    for key, shape in items:
+        x, y, r = _bound(shape)
+        bounds.append((math.hypot(x - fx, y - fy) - r - fr, key, shape))
+    bounds.sort(key=lambda b: b[0])
+    found, nearest = [], math.inf
+    for lower, key, shape in bounds:
+        if lower > tol_m and lower >= nearest:
+            break
+        d = shape_distance(fp, shape)
+        nearest = min(nearest, d)
+        if d <= tol_m:
+            found.append(key)
+    return found, nearest
+
+
 def _items(shapes: Shapes | None) -> list[tuple[Any, Shape]]:
     if shapes is None:
         return []
@@ -176,19 +212,9 @@ def check(
     is no hard obstacle).
     """
     fp = as_polygon(footprint)
-
-    def hits(shapes: Shapes | None) -> tuple[list[Any], float]:
-        found, nearest = [], math.inf
-        for key, shape in _items(shapes):
-            d = shape_distance(fp, shape)
-            nearest = min(nearest, d)
-            if d <= tol_m:
-                found.append(key)
-        return found, nearest
-
-    hard, clearance = hits(hard_polygons)
-    keepout, _ = hits(keepout_shapes)
-    passable, _ = hits(passable_polygons)
+    hard, clearance = _nearest_hits(fp, hard_polygons, tol_m)
+    keepout, _ = _nearest_hits(fp, keepout_shapes, tol_m)
+    passable, _ = _nearest_hits(fp, passable_polygons, tol_m)
     return {
         "collision": bool(hard or keepout),
         "hard_collision": bool(hard),

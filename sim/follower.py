@@ -214,6 +214,7 @@ class NavigationController:
         self._last_plan_t = -math.inf
         self._dirty = False
         self._last_command = (0.0, 0.0)
+        self._no_path_since: float | None = None
 
     @property
     def path(self) -> np.ndarray | None:
@@ -259,10 +260,21 @@ class NavigationController:
         if self._should_plan(t):
             self._replan(t, x, y)
         if self.follower.path is None:
-            return (0.0, 0.0)
+            return self._recovery(t, x, y, yaw, velocity)
+        self._no_path_since = None
         command = self.follower.command(x, y, yaw)
         tm = self.planner.traversal(self._costmap)
         return self.guard.filter((x, y, yaw), velocity, command, tm.obstacle, tm.grid)
+
+    def _recovery(self, t, x, y, yaw, velocity) -> tuple[float, float]:
+        """No path: stand, then spin in place once ``recovery_delay_s`` has passed."""
+        if self._no_path_since is None:
+            self._no_path_since = t
+        spin = self.config.recovery_spin_radps
+        if spin <= 0 or t - self._no_path_since < self.config.recovery_delay_s:
+            return (0.0, 0.0)
+        tm = self.planner.traversal(self._costmap)
+        return self.guard.filter((x, y, yaw), velocity, (0.0, spin), tm.obstacle, tm.grid)
 
     def _should_plan(self, t: float) -> bool:
         since = t - self._last_plan_t

@@ -172,6 +172,18 @@ class NavConfig(BaseModel):
     retry_period_s: float = Field(
         0.5, gt=0, description="s between planning attempts while no path exists (ours)."
     )
+    recovery_delay_s: float = Field(
+        1.0, ge=0, description="s without a path before the spin recovery starts (ours)."
+    )
+    recovery_spin_radps: float = Field(
+        0.5,
+        ge=0,
+        description=(
+            "rad/s; while no path exists the robot turns in place (through the footprint "
+            "guard), like Nav2's spin recovery, so the camera sees the scene around it again "
+            "and stale map corrections get refreshed; 0 stands still (ours)."
+        ),
+    )
 
     @model_validator(mode="after")
     def _consistent(self) -> NavConfig:

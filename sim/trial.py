@@ -69,6 +69,16 @@ class TrialSpec:
     control_dt_s: float = 0.05
     camera_hz: float = 6.0
     lidar_hz: float = 10.0
+    start_hold_s: float = 4.0
+    """s the robot stands at its start before it moves, as an operator sends the goal once the
+    robot is up: the pipeline sees the first scene (first VLM answer about 1.8 s, then the 1.5 s
+    evidence window). Every configuration holds alike (ours; the paper does not say)."""
+    error_overrides: dict[str, Any] | None = None
+    """dotted overrides of the error-model file for this trial (the calibration's grid)."""
+    give_up_s: float = 40.0
+    """s of sim time with no path at all after which the trial ends as a timeout: a blocking
+    patch's 20 s lifetime plus four VLM periods to see the scene again, while the robot spins
+    in place; 0 waits for the timeout (ours)."""
 
 
 @dataclass
@@ -93,6 +103,8 @@ def trial_config(spec: TrialSpec, layout: Layout, out: Path, truth: str, link=No
     grid, costs = world.static_map()
     map_yaml = write_map(out / f"{layout.name}_map.yaml", grid, costs)
     options = {"truth": truth, "seed": spec.seed} | ({"link": dict(link)} if link else {})
+    if spec.error_overrides:
+        options["params"] = dict(spec.error_overrides)
     strategy = "navpatch" if spec.configuration == "geometric-only" else spec.configuration
     config = {
         "service": {"heartbeat_period_s": HEARTBEAT_PERIOD_S},
@@ -226,7 +238,7 @@ class ClosedLoop:
         path, seq, step, proposals = [], 0, 0, 0
         next_cam = next_lidar = 0.0
         clock, expiry, costmap, patch_set, inset = -math.inf, math.inf, None, None, None
-        collided, collision_with, t = False, None, 0.0
+        collided, collision_with, t, no_path_since = False, None, 0.0, None
         while t <= spec.timeout_s:
             # sensors of this step: LiDAR, pose, then the frame (truth before its RGB)
             x, y, yaw = robot.pose
@@ -275,6 +287,14 @@ class ClosedLoop:
                     inset = (rgb, None)
             p = pose.pose
             v, w = nav.update(t, p.translation[0], p.translation[1], p.yaw, costmap)
+            if t < spec.start_hold_s:
+                v = w = 0.0
+            if nav.status is NavStatus.NO_PATH:
+                no_path_since = t if no_path_since is None else no_path_since
+                if spec.give_up_s > 0 and t - no_path_since >= spec.give_up_s:
+                    break
+            else:
+                no_path_since = None
             if self.on_step is not None:
                 self.on_step(t, {"frames": seq, "events": len(tap.events), "nav": nav.status})
             if nav.status is NavStatus.REACHED:
