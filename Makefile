@@ -1,10 +1,11 @@
-# NavPatch: `make demo` runs the synthetic scenario through the services; `make test` runs the tests.
+# NavPatch: `make demo` runs one closed-loop Mixed-A trial with every service its own process over
+# Zenoh (out/demo/report.json, map.png); `make test` runs the tests.
 PYTHON ?= python3
 VENV   ?= .venv
 BIN     = $(VENV)/bin
 OUT    ?= out
 
-.PHONY: demo test lint format bench clean venv
+.PHONY: demo demo-synthetic test lint format bench calibrate ablation clean venv
 
 venv: $(VENV)/.installed
 
@@ -18,7 +19,10 @@ $(VENV)/.installed: pyproject.toml
 	touch $@
 
 demo: venv
-	$(BIN)/navpatch replay --synthetic --out $(OUT)/demo
+	$(BIN)/navpatch sim demo --layout mixed_a --transport zenoh --out $(OUT)/demo
+
+demo-synthetic: venv
+	$(BIN)/navpatch replay --synthetic --out $(OUT)/demo-synthetic
 
 test: venv
 	$(BIN)/ruff check .
@@ -34,6 +38,12 @@ format: venv
 
 bench: venv
 	$(BIN)/navpatch bench latency --out $(OUT)/bench
+
+calibrate: venv
+	$(BIN)/navpatch bench calibrate --out $(OUT)/calibration
+
+ablation: venv
+	$(BIN)/navpatch bench ablation --trials 10 --out $(OUT)/ablation
 
 clean:
 	rm -rf $(OUT) .pytest_cache

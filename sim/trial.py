@@ -26,121 +26,39 @@ import math
 import time
 from collections import defaultdict
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
 
-from navpatch.services.fusion.static_map import write_map
 from navpatch.services.patches.config import TOLERANCE
 from navpatch.services.vlm.core import VlmTrigger
 from navpatch.settings import NavPatchSettings, load_settings
 from navpatch.shared.codec import encode
 from navpatch.shared.keys import Keys
-from navpatch.shared.messages import Costmap, PatchEvent, PatchSet
 from navpatch.shared.schemas import Transform
 
 from . import perception  # noqa: F401 - registers the "sim" backends
 from .collision import check
 from .follower import NavigationController, NavStatus
-from .layout import Layout, load_layout
+from .layout import load_layout
 from .metrics import GroundTruthObject, TrialRecord
 from .perception import ZENOH_TRUTH
 from .pipelines import PIPELINES, Due
 from .robot import Robot
 from .sensors import SimCamera, SimLidar, SimLocalizer
-from .truth import FrameTruth, ObjectTruth
-from .world import SimWorld
+from .trialspec import (  # noqa: F401 - re-exported: the trial's public names live here too
+    CONFIGURATIONS,
+    HEARTBEAT_PERIOD_S,
+    TrialResult,
+    TrialSpec,
+    frame_truth,
+    trial_config,
+    trial_settings,
+)
 
-CONFIGURATIONS = ("frame-wise", "quality-only", "temporal-only", "navpatch", "geometric-only")
 TRANSPORTS = tuple(PIPELINES)
-HEARTBEAT_PERIOD_S = 0.2
-"""Wall-clock heartbeat period of the service processes: the final counters wait for one."""
-
-
-@dataclass
-class TrialSpec:
-    layout: str
-    configuration: str = "navpatch"
-    seed: int = 0
-    timeout_s: float = 120.0
-    control_dt_s: float = 0.05
-    camera_hz: float = 6.0
-    lidar_hz: float = 10.0
-    start_hold_s: float = 4.0
-    """s the robot stands at its start before it moves, as an operator sends the goal once the
-    robot is up: the pipeline sees the first scene (first VLM answer about 1.8 s, then the 1.5 s
-    evidence window). Every configuration holds alike (ours; the paper does not say)."""
-    error_overrides: dict[str, Any] | None = None
-    """dotted overrides of the error-model file for this trial (the calibration's grid)."""
-    give_up_s: float = 40.0
-    """s of sim time with no path at all after which the trial ends as a timeout: a blocking
-    patch's 20 s lifetime plus four VLM periods to see the scene again, while the robot spins
-    in place; 0 waits for the timeout (ours)."""
-
-
-@dataclass
-class TrialResult:
-    """``costmap`` and ``patch_set`` are the last ones the controller's step saw."""
-
-    record: TrialRecord
-    path: np.ndarray
-    costmap: Costmap | None
-    events: list[PatchEvent]
-    sim_time_s: float
-    wall_time_s: float
-    extras: dict[str, Any] = field(default_factory=dict)
-    patch_set: PatchSet | None = None
-
-
-def trial_config(spec: TrialSpec, layout: Layout, out: Path, truth: str, link=None):
-    """(world, configuration dict) of one trial: sim backends, the layout's static map."""
-    if spec.configuration not in CONFIGURATIONS:
-        raise ValueError(f"unknown configuration {spec.configuration!r}; known: {CONFIGURATIONS}")
-    world = SimWorld(layout)
-    grid, costs = world.static_map()
-    map_yaml = write_map(out / f"{layout.name}_map.yaml", grid, costs)
-    options = {"truth": truth, "seed": spec.seed} | ({"link": dict(link)} if link else {})
-    if spec.error_overrides:
-        options["params"] = dict(spec.error_overrides)
-    strategy = "navpatch" if spec.configuration == "geometric-only" else spec.configuration
-    config = {
-        "service": {"heartbeat_period_s": HEARTBEAT_PERIOD_S},
-        "vlm": {"backend": "sim", "backend_options": options},
-        "grounding": {"backend": "sim", "backend_options": options},
-        "patches": {"strategy": strategy},
-        "fusion": {
-            "map_yaml": str(map_yaml),
-            "apply_patches": spec.configuration != "geometric-only",
-        },
-    }
-    return world, config
-
-
-def trial_settings(spec: TrialSpec, layout: Layout, out: Path, truth_name: str):
-    """The pipeline's settings for one trial, the truth registered as ``truth_name``."""
-    world, config = trial_config(spec, layout, out, truth_name)
-    return world, load_settings(**config)
-
-
-def frame_truth(world: SimWorld, seq, stamp, inst, depth, robot_xy, yaw) -> FrameTruth:
-    objects = tuple(
-        ObjectTruth(
-            index=i,
-            category=o.category,
-            phrase=o.phrase,
-            action=o.action,
-            mode=o.mode,
-            extent=o.extent,
-            distance_m=float(np.linalg.norm(o.pose.xy - robot_xy)),
-        )
-        for i, o in enumerate(world.layout.objects)
-    )
-    return FrameTruth(
-        seq=seq, stamp=stamp, instance=inst, objects=objects, camera_yaw_rad=yaw, depth_m=depth
-    )
 
 
 class ClosedLoop:

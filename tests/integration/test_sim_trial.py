@@ -9,9 +9,13 @@ pytestmark = pytest.mark.integration
 
 
 def test_short_closed_loop_trial(tmp_path):
-    r = run_trial(TrialSpec("mixed_a", "navpatch", seed=3, timeout_s=5.0), tmp_path)
+    spec = TrialSpec("mixed_a", "navpatch", seed=3, timeout_s=5.0, start_hold_s=2.0)
+    r = run_trial(spec, tmp_path)
     assert r.extras["frames"] == 31  # 6 Hz over 0..5 s
     assert r.costmap is not None and r.costmap.stamp > 4.0
-    assert np.linalg.norm(r.path[-1][:2] - r.path[0][:2]) > 0.2  # it drove
+    # path[k] is the pose after step k, at (k + 1) * 0.05 s: still through the 2 s hold
+    held = r.path[: int(2.0 / spec.control_dt_s)]
+    assert np.allclose(held, r.path[0]) and np.allclose(r.path[0][:2], (1.0, 2.5))
+    assert np.linalg.norm(r.path[-1][:2] - r.path[0][:2]) > 0.2  # then it drove
     assert r.record.timed_out and not r.record.collided
     assert r.record.observations_routed >= 1

@@ -18,7 +18,7 @@ def _events(result):
 
 
 def test_trial_over_zenoh_matches_inproc(tmp_path):
-    spec = TrialSpec("mixed_a", "navpatch", seed=3, timeout_s=5.0)
+    spec = TrialSpec("mixed_a", "navpatch", seed=3, timeout_s=5.0, start_hold_s=2.0)
     inproc = run_trial(spec, tmp_path / "inproc")
     zenoh = run_trial(spec, tmp_path / "zenoh", transport="zenoh")
 
@@ -27,6 +27,7 @@ def test_trial_over_zenoh_matches_inproc(tmp_path):
     assert len(_events(inproc)) >= 2  # the trial commits patches: the comparison says something
     assert _events(zenoh) == _events(inproc)
     np.testing.assert_array_equal(zenoh.path, inproc.path)
+    assert np.linalg.norm(inproc.path[-1][:2] - inproc.path[0][:2]) > 0.2  # the robot drove
     assert zenoh.costmap is not None and inproc.costmap is not None
     assert zenoh.costmap.stamp == inproc.costmap.stamp
     np.testing.assert_array_equal(zenoh.costmap.data, inproc.costmap.data)

@@ -1,0 +1,117 @@
+"""What a trial is: its spec, its result, and the pipeline configuration it runs with.
+
+``TrialSpec`` holds everything that defines a trial (layout, configuration, seed, timeouts, the
+start hold); ``trial_config`` turns it into the services' configuration (the simulated VLM and
+grounding backends, the patch strategy, the layout's static map). The closed loop itself is
+``navpatch.sim.trial``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from navpatch.services.fusion.static_map import write_map
+from navpatch.settings import load_settings
+from navpatch.shared.messages import Costmap, PatchEvent, PatchSet
+
+from .layout import Layout
+from .metrics import TrialRecord
+from .truth import FrameTruth, ObjectTruth
+from .world import SimWorld
+
+CONFIGURATIONS = ("frame-wise", "quality-only", "temporal-only", "navpatch", "geometric-only")
+HEARTBEAT_PERIOD_S = 0.2
+"""Wall-clock heartbeat period of the service processes: the final counters wait for one."""
+
+
+@dataclass
+class TrialSpec:
+    layout: str
+    configuration: str = "navpatch"
+    seed: int = 0
+    timeout_s: float = 120.0
+    control_dt_s: float = 0.05
+    camera_hz: float = 6.0
+    lidar_hz: float = 10.0
+    start_hold_s: float = 4.0
+    """s the robot stands at its start before it moves, as an operator sends the goal once the
+    robot is up: the pipeline sees the first scene (first VLM answer about 1.8 s, then the 1.5 s
+    evidence window). Every configuration holds alike (ours; the paper does not say)."""
+    error_overrides: dict[str, Any] | None = None
+    """dotted overrides of the error-model file for this trial (the calibration's grid)."""
+    give_up_s: float = 40.0
+    """s of sim time with no path at all after which the trial ends as a timeout: a blocking
+    patch's 20 s lifetime plus four VLM periods to see the scene again, while the robot spins
+    in place; 0 waits for the timeout (ours)."""
+
+
+@dataclass
+class TrialResult:
+    """``costmap`` and ``patch_set`` are the last ones the controller's step saw."""
+
+    record: TrialRecord
+    path: np.ndarray
+    costmap: Costmap | None
+    events: list[PatchEvent]
+    sim_time_s: float
+    wall_time_s: float
+    extras: dict[str, Any] = field(default_factory=dict)
+    patch_set: PatchSet | None = None
+
+
+def trial_config(spec: TrialSpec, layout: Layout, out: Path, truth: str, link=None):
+    """(world, configuration dict) of one trial: sim backends, the layout's static map."""
+    if spec.configuration not in CONFIGURATIONS:
+        raise ValueError(f"unknown configuration {spec.configuration!r}; known: {CONFIGURATIONS}")
+    world = SimWorld(layout)
+    grid, costs = world.static_map()
+    map_yaml = write_map(out / f"{layout.name}_map.yaml", grid, costs)
+    options = {"truth": truth, "seed": spec.seed} | ({"link": dict(link)} if link else {})
+    if spec.error_overrides:
+        options["params"] = dict(spec.error_overrides)
+    strategy = "navpatch" if spec.configuration == "geometric-only" else spec.configuration
+    config = {
+        "service": {"heartbeat_period_s": HEARTBEAT_PERIOD_S},
+        # the paper's VLM output goes unfiltered: the safety policy (ours) is lifted, so every
+        # configuration sees the error models' wrong actions as the paper's system would
+        "vlm": {
+            "backend": "sim",
+            "backend_options": options,
+            "policy": {"removable_categories": None, "remove_phrase_names_category": False},
+        },
+        "grounding": {"backend": "sim", "backend_options": options},
+        "patches": {"strategy": strategy},
+        "fusion": {
+            "map_yaml": str(map_yaml),
+            "apply_patches": spec.configuration != "geometric-only",
+        },
+    }
+    return world, config
+
+
+def trial_settings(spec: TrialSpec, layout: Layout, out: Path, truth_name: str):
+    """The pipeline's settings for one trial, the truth registered as ``truth_name``."""
+    world, config = trial_config(spec, layout, out, truth_name)
+    return world, load_settings(**config)
+
+
+def frame_truth(world: SimWorld, seq, stamp, inst, depth, robot_xy, yaw) -> FrameTruth:
+    objects = tuple(
+        ObjectTruth(
+            index=i,
+            category=o.category,
+            phrase=o.phrase,
+            action=o.action,
+            mode=o.mode,
+            extent=o.extent,
+            distance_m=float(np.linalg.norm(o.pose.xy - robot_xy)),
+        )
+        for i, o in enumerate(world.layout.objects)
+    )
+    return FrameTruth(
+        seq=seq, stamp=stamp, instance=inst, objects=objects, camera_yaw_rad=yaw, depth_m=depth
+    )
