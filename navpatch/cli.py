@@ -136,6 +136,50 @@ def bench_latency(
     console.print_json(json.dumps(result))
 
 
+@bench_app.command("grounding")
+def bench_grounding(
+    out: Annotated[Path, typer.Option("--out", help="output folder")],
+    model_dir: Annotated[
+        Path | None,
+        typer.Option(help="folder holding grounding-dino-tiny/ and sam2.1-hiera-tiny/"),
+    ] = None,
+    device: Annotated[str, typer.Option(help="auto, cpu, cuda or cuda:N")] = "auto",
+    frames: Annotated[int, typer.Option(min=1, help="frames measured")] = 50,
+    tiny: Annotated[bool, typer.Option(help="random tiny models (smoke test, no weights)")] = False,
+    width: Annotated[int, typer.Option(min=32, help="image width, px")] = 640,
+    height: Annotated[int, typer.Option(min=32, help="image height, px")] = 480,
+    detector_dtype: Annotated[str, typer.Option(help="float32, float16, bfloat16")] = "float32",
+    segmenter_dtype: Annotated[str, typer.Option(help="auto, float32, float16, bfloat16")] = "auto",
+) -> None:
+    """GroundingDINO + SAM 2.1 per-frame latency (detector, segmenter); writes grounding.json."""
+    from navpatch.bench_grounding import run_grounding_bench
+
+    if not tiny and model_dir is None:
+        raise typer.BadParameter("give --model-dir DIR (downloaded weights) or --tiny")
+    logging.basicConfig(level=logging.WARNING)
+    try:
+        result = run_grounding_bench(
+            out,
+            model_dir=model_dir,
+            device=device,
+            frames=frames,
+            tiny=tiny,
+            width=width,
+            height=height,
+            detector_dtype=detector_dtype,
+            segmenter_dtype=segmenter_dtype,
+        )
+    except (FileNotFoundError, ValueError) as exc:
+        raise typer.BadParameter(str(exc)) from exc
+    lat = result["latency_ms"]
+    console.print(
+        f"{result['device_name']} {result['dtype']}: total {lat['total']['median']:.1f} ms "
+        f"(detector {lat['detector']['median']:.1f}, segmenter {lat['segmenter']['median']:.1f}) "
+        f"median per frame; paper {result['paper_ms']} ms"
+    )
+    console.print(f"wrote {out / 'grounding.json'}")
+
+
 @bench_app.command("ablation")
 def bench_ablation(
     out: Annotated[Path, typer.Option("--out", help="output folder")],

@@ -34,7 +34,10 @@ def build_vlm_backend(settings: NavPatchSettings):
 
 
 def build_grounding_backend(settings: NavPatchSettings):
-    from navpatch.services.grounding import scripted  # noqa: F401 - registers it
+    from navpatch.services.grounding import (  # noqa: F401 - register them; no torch import
+        gdino_sam2,
+        scripted,
+    )
     from navpatch.services.grounding.backend import GROUNDING_BACKENDS
 
     cfg = settings.grounding

@@ -1,0 +1,94 @@
+"""Options of the ``gdino_sam2`` grounding backend (GroundingDINO + SAM 2.1 through transformers).
+
+Given as ``grounding.backend_options`` in the configuration, for example::
+
+    grounding:
+      backend: gdino_sam2
+      backend_options:
+        model_dir: /models          # holds grounding-dino-tiny/ and sam2.1-hiera-tiny/
+        device: cuda
+
+Weights are read from local folders only, never downloaded at run time; the hub ids are recorded
+here for the user who fetches them beforehand (see ``download_hint``). Thresholds and the caps are
+ours (SPEC leaves them open); see ``phrases`` for what each one decides.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Dtype = Literal["float32", "float16", "bfloat16"]
+
+
+class GdinoSam2Options(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    model_dir: Path | None = Field(
+        None, description="folder holding both model folders (relative paths resolve here)"
+    )
+    detector_path: str = Field(
+        "grounding-dino-tiny", description="GroundingDINO folder, absolute or under model_dir"
+    )
+    segmenter_path: str = Field(
+        "sam2.1-hiera-tiny", description="SAM 2.1 folder, absolute or under model_dir"
+    )
+    detector_hub_id: str = Field(
+        "IDEA-Research/grounding-dino-tiny", description="where the user downloads the detector"
+    )
+    segmenter_hub_id: str = Field(
+        "facebook/sam2.1-hiera-tiny", description="where the user downloads the segmenter"
+    )
+    device: str = Field("auto", description="auto (cuda when available), cpu, cuda, cuda:N")
+    detector_dtype: Dtype = Field(
+        "float32", description="GroundingDINO stays fp32 by default (half not validated)"
+    )
+    segmenter_dtype: Dtype | Literal["auto"] = Field(
+        "auto", description="auto: bfloat16 on cuda, float32 on cpu"
+    )
+    box_threshold: float = Field(
+        0.35, ge=0, le=1, description="best token probability in the box's phrase span"
+    )
+    text_threshold: float = Field(
+        0.25, ge=0, le=1, description="span score of the box's phrase (mean or max)"
+    )
+    phrase_score: Literal["mean", "max"] = Field(
+        "mean", description="how a phrase span's token probabilities combine"
+    )
+    nms_iou: float = Field(
+        0.8, gt=0, le=1, description="same-phrase boxes above this IoU are duplicates; 1: off"
+    )
+    max_boxes: int = Field(32, ge=1, description="cap on boxes per frame (segmenter batch)")
+    mask_threshold: float = Field(0.0, description="SAM mask logit threshold")
+    warmup: bool = Field(True, description="one dummy forward of each model at start")
+    warmup_image_hw: tuple[int, int] = Field((480, 640), description="warm-up image (h, w) px")
+
+    def model_paths(self) -> tuple[Path, Path]:
+        """The detector's and the segmenter's folders; a clear error when one is missing."""
+        return (
+            self._resolve(self.detector_path, self.detector_hub_id, "detector_path"),
+            self._resolve(self.segmenter_path, self.segmenter_hub_id, "segmenter_path"),
+        )
+
+    def _resolve(self, path: str, hub_id: str, key: str) -> Path:
+        p = Path(path).expanduser()
+        if not p.is_absolute():
+            if self.model_dir is None:
+                raise FileNotFoundError(
+                    f"grounding backend gdino_sam2: {key} {path!r} is relative and no model_dir "
+                    f"is set; {download_hint(hub_id, '<model_dir>/' + path)}"
+                )
+            p = self.model_dir.expanduser() / p
+        if not (p / "config.json").is_file():
+            raise FileNotFoundError(
+                f"grounding backend gdino_sam2: no model at {p} (no config.json); "
+                f"{download_hint(hub_id, str(p))}"
+            )
+        return p
+
+
+def download_hint(hub_id: str, target: str) -> str:
+    """The command a user runs once, with network, to put ``hub_id`` at ``target``."""
+    return f"download it first: hf download {hub_id} --local-dir {target}"
