@@ -1,0 +1,171 @@
+"""The simulation's commands: ``navpatch bench ablation``, ``bench calibrate``, ``sim demo``.
+
+They live apart from ``navpatch.cli`` (which registers them) so that the service commands stay
+small; everything of ``navpatch.sim`` is imported inside the commands, on demand.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+bench_app = typer.Typer()
+sim_app = typer.Typer(no_args_is_help=True, help="The closed-loop MuJoCo simulation.")
+console = Console(stderr=True, soft_wrap=True)
+
+
+def register(app: typer.Typer, bench: typer.Typer, out_console: Console) -> None:
+    """Add these commands to ``bench`` and a ``sim`` group to ``app``."""
+    global console
+    console = out_console
+    for info in bench_app.registered_commands:
+        bench.registered_commands.append(info)
+    app.add_typer(sim_app, name="sim")
+
+
+def _split(text: str | None) -> list[str] | None:
+    return [s.strip() for s in text.split(",") if s.strip()] if text else None
+
+
+def _rates_table(title: str, rows: dict[str, dict]) -> Table:
+    table = Table(title=title)
+    for col in ("configuration", "trials", "SR", "FCR", "MCR", "PUR"):
+        table.add_column(col, justify="left" if col == "configuration" else "right")
+    for name, r in rows.items():
+        rates = [
+            "-" if r[k] is None else f"{100 * r[k]:.1f} %" for k in ("sr", "fcr", "mcr", "pur")
+        ]
+        table.add_row(name, str(r.get("trials", "")), *rates)
+    return table
+
+
+@bench_app.command("ablation")
+def bench_ablation(
+    out: Annotated[Path, typer.Option("--out", help="output folder")],
+    trials: Annotated[int, typer.Option(min=1, help="trials per layout and configuration")] = 10,
+    layouts: Annotated[
+        str | None, typer.Option(help="comma-separated layout names, stems or files (default: all)")
+    ] = None,
+    layouts_dir: Annotated[
+        Path | None,
+        typer.Option(help="read layouts from this folder instead of the shipped one"),
+    ] = None,
+    seed: Annotated[
+        int | None, typer.Option(help="evaluation seed base (default: the error models' file)")
+    ] = None,
+    configs: Annotated[
+        str | None, typer.Option(help="comma-separated configurations (default: all five)")
+    ] = None,
+    timeout_s: Annotated[float, typer.Option(help="per-trial timeout, sim seconds")] = 120.0,
+    wall_limit_s: Annotated[
+        float | None, typer.Option(help="per-trial wall-clock limit, seconds (default: none)")
+    ] = None,
+    workers: Annotated[int | None, typer.Option(help="worker processes (default: CPUs)")] = None,
+    progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+) -> None:
+    """The paper's ablation in simulation; writes ablation.json and ablation.md to --out."""
+    from navpatch.sim.ablation import run_ablation
+    from navpatch.sim.trial import CONFIGURATIONS
+
+    logging.basicConfig(level=logging.WARNING)
+    try:
+        report = run_ablation(
+            out,
+            trials,
+            layouts=_split(layouts),
+            layouts_dir=layouts_dir,
+            configurations=_split(configs) or CONFIGURATIONS,
+            seed=seed,
+            timeout_s=timeout_s,
+            workers=workers,
+            wall_limit_s=wall_limit_s,
+            progress=progress,
+        )
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc)) from exc
+    title = f"ablation ({report['ablation']['wall_time_s']:.0f} s)"
+    table = _rates_table(title, report["configs"])
+    console.print(table)
+    console.print(f"wrote {out / 'ablation.json'} and {out / 'ablation.md'}")
+
+
+@bench_app.command("calibrate")
+def bench_calibrate(
+    out: Annotated[Path, typer.Option("--out", help="output folder")],
+    trials: Annotated[int, typer.Option(min=1, help="trials per layout and grid point")] = 1,
+    layouts: Annotated[
+        str | None, typer.Option(help="comma-separated layout names (default: all)")
+    ] = None,
+    timeout_s: Annotated[float, typer.Option(help="per-trial timeout, sim seconds")] = 90.0,
+    workers: Annotated[int | None, typer.Option(help="worker processes (default: CPUs)")] = None,
+    write: Annotated[
+        bool, typer.Option(help="write the chosen point into sim/error_models.yaml")
+    ] = False,
+    progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
+) -> None:
+    """Calibrate the error models by their file's protocol; writes calibration.json."""
+    from navpatch.sim.calibration import run_calibration, write_calibration
+
+    logging.basicConfig(level=logging.WARNING)
+    try:
+        report = run_calibration(
+            out,
+            trials,
+            layouts=_split(layouts),
+            timeout_s=timeout_s,
+            workers=workers,
+            progress=progress,
+        )
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc)) from exc
+    rows = {
+        ", ".join(f"{k.rsplit('.', 1)[-1]}={v:g}" for k, v in r["point"].items()): r["rates"]
+        | {"trials": r["counts"]["trials"]}
+        for r in report["points"]
+    }
+    console.print(_rates_table(f"calibration ({report['wall_time_s']:.0f} s)", rows))
+    chosen = report["chosen"]
+    console.print(
+        f"chosen {chosen['point']} (score {chosen['score_pp']:.1f} pp, within acceptance: "
+        f"{report['within_acceptance']}); wrote {out / 'calibration.json'}"
+    )
+    if write:
+        write_calibration(report)
+        console.print("wrote the chosen values into sim/error_models.yaml")
+
+
+@sim_app.command("demo")
+def sim_demo(
+    out: Annotated[Path, typer.Option("--out", help="output folder")],
+    layout: Annotated[str, typer.Option(help="layout name, stem or file")] = "mixed_a",
+    transport: Annotated[str, typer.Option(help="zenoh (processes) or inproc")] = "zenoh",
+    seed: Annotated[int, typer.Option(help="trial seed")] = 0,
+    timeout_s: Annotated[float, typer.Option(help="trial timeout, sim seconds")] = 120.0,
+) -> None:
+    """One closed-loop trial with a progress display; writes report.json and map.png."""
+    from navpatch.sim.demo import run_demo
+
+    if transport not in ("zenoh", "inproc"):
+        raise typer.BadParameter(f"unknown transport {transport!r}; use zenoh or inproc")
+    logging.basicConfig(level=logging.WARNING)
+    report = run_demo(out, layout, transport, seed, timeout_s, console=console)
+    table = Table(title=f"{report['layout']} over {transport} ({report['wall_time_s']:.0f} s)")
+    table.add_column("outcome")
+    table.add_column("value", justify="right")
+    rates, rate_keys = report["rates"], ("sr", "fcr", "mcr", "pur")
+    rows = {
+        "success": report["success"],
+        "failure": report["failure"] or "-",
+        "sim time": f"{report['sim_time_s']:.1f} s",
+        **{k.upper(): "-" if rates[k] is None else f"{100 * rates[k]:.1f} %" for k in rate_keys},
+        "patch events": len(report["events"]),
+    }
+    for key, value in rows.items():
+        table.add_row(key, str(value))
+    console.print(table)
+    console.print(f"wrote {out / 'report.json'} and {out / 'map.png'}")
