@@ -97,7 +97,7 @@ def bench_ablation(
 @bench_app.command("calibrate")
 def bench_calibrate(
     out: Annotated[Path, typer.Option("--out", help="output folder")],
-    trials: Annotated[int, typer.Option(min=1, help="trials per layout and grid point")] = 1,
+    trials: Annotated[int, typer.Option(min=1, help="trials per layout and grid point")] = 2,
     layouts: Annotated[
         str | None, typer.Option(help="comma-separated layout names (default: all)")
     ] = None,

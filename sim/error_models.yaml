@@ -106,7 +106,7 @@ calibration:
     grounding.false_positives.scale: [0.5, 1.0, 2.0, 4.0]  # halve to quadruple the reasoned rates
   protocol:
     - "1. Fix this file, SPEC.md's parameters and the simulator; record the git commit."
-    - "2. Run the frame-wise configuration only, 10 trials per layout, with calibration seeds."
+    - "2. Run the frame-wise configuration only, 2 trials per layout and grid point (160 trials; the paper's 10 do not fit a 2-core budget), with calibration seeds, 90 s timeout."
     - "3. For every grid point compute sum |metric - target| over fitted_metrics (pooled rates)."
     - "4. Take the point with the smallest sum; ties go to the point nearest the values above."
     - "5. Write that point here, set status: calibrated, fill record; never widen the grid."
