@@ -326,3 +326,24 @@ def test_controller_stops_without_a_path():
     assert nav.update(0.0, 2.5, 1.0, 0.0, None) == (0.0, 0.0) and nav.status is NavStatus.WAITING
     assert nav.update(0.1, 2.5, 1.0, 0.0, costmap(wall_map([]))) == (0.0, 0.0)
     assert nav.status is NavStatus.NO_PATH
+
+
+def test_spin_recovery_after_the_delay_and_not_next_to_a_wall():
+    # no path (the wall has no gap): stand for recovery_delay_s = 1 s, then turn in place at
+    # 0.5 rad/s, as Nav2's spin recovery; a path again ends it
+    nav = NavigationController()
+    nav.set_goal((2.5, 4.0))
+    blocked = costmap(wall_map([]))
+    assert nav.update(0.0, 2.5, 1.0, 0.0, blocked) == (0.0, 0.0)
+    assert nav.update(0.95, 2.5, 1.0, 0.0, blocked) == (0.0, 0.0)
+    assert nav.update(1.0, 2.5, 1.0, 0.0, blocked) == (0.0, 0.5)
+    assert nav.status is NavStatus.NO_PATH
+    v, w = nav.update(1.6, 2.5, 1.0, 0.0, costmap(wall_map([(40, 60)]), seq=1))
+    assert nav.status is NavStatus.FOLLOWING and (v, w) != (0.0, 0.5)
+    # alongside the wall, 2 cm off it (the side is 0.25 m from the centre, the corners 0.44 m):
+    # a turn would sweep a corner into it, so the guard refuses the spin either way
+    tight = NavigationController(NavConfig(recovery_delay_s=0.0))
+    tight.set_goal((2.5, 4.0))
+    assert tight.update(0.0, 2.5, 2.40 - 0.25 - 0.02, 0.0, blocked) == (0.0, 0.0)
+    assert tight.status is NavStatus.NO_PATH
+    assert tight.update(0.05, 2.5, 1.0, 0.0, blocked) == (0.0, 0.5)  # in the open it spins
