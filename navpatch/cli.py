@@ -91,21 +91,57 @@ def up(
 @app.command()
 def replay(
     out: Annotated[Path, typer.Option("--out", help="output folder")],
+    bag: Annotated[
+        Path | None,
+        typer.Argument(help="rosbag2 folder, .mcap or .db3 recorded on a robot", exists=True),
+    ] = None,
     synthetic: Annotated[bool, typer.Option("--synthetic", help="the synthetic scenario")] = False,
-    transport: Annotated[str, typer.Option(help="zenoh (processes) or inproc")] = "zenoh",
-    strategy: Annotated[str, typer.Option(help="patch-update strategy")] = "navpatch",
+    config: ConfigOpt = None,
+    transport: Annotated[
+        str | None, typer.Option(help="zenoh (processes) or inproc; default zenoh, a bag inproc")
+    ] = None,
+    strategy: Annotated[str | None, typer.Option(help="patch-update strategy")] = None,
+    realtime: Annotated[bool, typer.Option(help="a bag at its recorded pace")] = False,
+    rate: Annotated[float, typer.Option(min=0.01, help="with --realtime: speed factor")] = 1.0,
     seed: int = 0,
 ) -> None:
-    """Replay a scenario through the pipeline; writes costmap.png and events.json."""
-    if not synthetic:
-        raise typer.BadParameter("only --synthetic is available for now")
-    from navpatch.replay import replay_synthetic
+    """Replay the synthetic scenario or a ROS 2 bag through the pipeline; writes costmap.png,
+    events.json and summary.json."""
+    if synthetic == (bag is not None):
+        raise typer.BadParameter("give a BAG or --synthetic (not both)")
+    from navpatch import replay as rp
 
     logging.basicConfig(level=logging.WARNING)
     t0 = time.perf_counter()
-    summary, _ = replay_synthetic(
-        out, transport=transport, seed=seed, overrides={"patches": {"strategy": strategy}}
-    )
+    if synthetic:
+        transport = transport or "zenoh"
+        summary, _ = rp.replay_synthetic(
+            out,
+            transport=transport,
+            seed=seed,
+            overrides={"patches": {"strategy": strategy or "navpatch"}},
+        )
+    else:
+        transport = transport or "inproc"
+        overrides = {"patches": {"strategy": strategy}} if strategy else None
+        try:
+            summary, _ = rp.replay_bag(
+                bag,
+                out,
+                config=config,
+                transport=transport,
+                realtime=realtime,
+                rate=rate,
+                progress=True,
+                overrides=overrides,
+            )
+        except (ValueError, RuntimeError) as exc:
+            raise typer.BadParameter(str(exc)) from exc
+        info = summary["bag"]
+        console.print(
+            f"bag: {info['messages_read']} messages read, published {info['published']}, "
+            f"rejected {info['rejected'] or 'none'}"
+        )
     table = Table(title=f"replay ({transport}, {time.perf_counter() - t0:.1f} s)")
     table.add_column("event")
     table.add_column("count", justify="right")
@@ -113,6 +149,40 @@ def replay(
         table.add_row(key, str(n))
     console.print(table)
     console.print(f"wrote {out / 'costmap.png'} and {out / 'events.json'}")
+
+
+@app.command()
+def record(
+    out: Annotated[Path, typer.Option("--out", help="the MCAP file to write (FILE.mcap)")],
+    config: ConfigOpt = None,
+    duration: Annotated[
+        float | None, typer.Option(min=0.0, help="seconds to record (default: until Ctrl-C)")
+    ] = None,
+) -> None:
+    """Record the pipeline's outputs from Zenoh as ROS 2 messages in MCAP (Foxglove, ros2 bag)."""
+    import asyncio
+
+    from navpatch.record import record_over_zenoh
+    from navpatch.settings import load_settings
+
+    if out.suffix != ".mcap":
+        raise typer.BadParameter("--out must name a .mcap file")
+    if out.exists():
+        raise typer.BadParameter(f"{out} exists already")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    logging.basicConfig(level=logging.WARNING)
+    settings = load_settings(config)
+
+    async def go():
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+        console.print(f"recording {settings.robot_id}'s outputs into {out}; Ctrl-C stops")
+        return await record_over_zenoh(out, settings, duration, stop)
+
+    counts = asyncio.run(go())
+    console.print(f"wrote {out}: {dict(counts) or 'no messages'}")
 
 
 @app.command("config")

@@ -137,3 +137,163 @@ async def _run(scenario, settings: NavPatchSettings, config_path: Path, transpor
     if transport == "zenoh":
         return await run_over_zenoh(settings, scenario.frames(), str(config_path), out / "logs")
     raise ValueError(f"unknown transport {transport!r}; use 'zenoh' or 'inproc'")
+
+
+# rosbag2 replay --------------------------------------------------------------------------------
+
+
+def replay_bag(
+    bag: Path,
+    out: Path,
+    *,
+    config: Path | None = None,
+    transport: str = "inproc",
+    realtime: bool = False,
+    rate: float = 1.0,
+    progress: bool = False,
+    overrides: dict[str, Any] | None = None,
+) -> tuple[dict[str, Any], Recording]:
+    """Feed a rosbag2 (folder, .mcap or .db3) through the pipeline and write the outputs.
+
+    The bag's sensor topics are those of ``bridge.ros.ingest.topics`` in the configuration
+    (whether or not the bridge's own ingest is enabled), turned into the pipeline's messages by
+    the same ``IngestCore``; the rest of the configuration (static map, backends) is the
+    pipeline's. ``realtime`` keeps the recorded pace (``rate`` times), otherwise the pipeline
+    runs as fast as it computes (in lockstep). Writes what ``replay --synthetic`` writes, and
+    the bag's counts (read, rejected by reason) in ``summary.json``.
+    """
+    settings = load_settings(config, **(overrides or {}))
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.yaml").write_text(yaml.safe_dump(settings.model_dump(mode="json")))
+    feed = _BagFeed(bag, settings, realtime, rate, progress)
+    rec = asyncio.run(feed.run(transport, str(config) if config else None, out))
+    summary = write_outputs(out, rec, transport)
+    summary["bag"] = feed.stats()
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary, rec
+
+
+class _BagFeed:
+    """Publishes a bag's converted messages on the pipeline's sensor keys, in bag order."""
+
+    def __init__(self, bag: Path, settings: NavPatchSettings, realtime: bool, rate: float, bar):
+        from navpatch.ros.bag import bag_info
+        from navpatch.ros.ingest import ROLES, IngestCore, input_routes
+
+        if rate <= 0:
+            raise ValueError("rate must be positive")
+        self.bag, self.settings, self.realtime, self.rate, self.bar = (
+            bag, settings, realtime, rate, bar,
+        )  # fmt: skip
+        cfg = settings.bridge.ros.ingest
+        self.core = IngestCore(cfg)
+        info = bag_info(bag)
+        self.routes = {t: r for t, r in input_routes(cfg).items() if t in info["topics"]}
+        wrong = {
+            t: info["topics"][t][0]
+            for t, role in self.routes.items()
+            if info["topics"][t][0] != ROLES[role][0]
+        }
+        if wrong:
+            raise ValueError(f"bag topics of another type than configured: {wrong}")
+        if not self.routes:
+            have = sorted(info["topics"])
+            raise ValueError(f"no configured sensor topic in the bag; it has {have}")
+        self.total = sum(info["topics"][t][1] for t in self.routes)
+        self.read = 0
+        self.rejected: Counter[str] = Counter()
+        self.published: Counter[str] = Counter()
+        self.unfinished_frames = 0
+
+    def stats(self) -> dict[str, Any]:
+        return {
+            "path": str(self.bag),
+            "topics": self.routes,
+            "messages_read": self.read,
+            "published": dict(self.published),
+            "rejected": dict(self.rejected),
+            "frames_not_completed": self.unfinished_frames,
+        }
+
+    async def run(self, transport: str, config_path: str | None, out: Path) -> Recording:
+        if transport == "inproc":
+            from navpatch.nodes import SERVICES, build_node
+            from navpatch.shared.bus import InprocBus
+
+            bus = InprocBus()
+            nodes = [build_node(name, bus, self.settings) for name in SERVICES]
+            try:
+                for node in nodes:
+                    await node.start()
+                return await self._feed(bus)
+            finally:
+                for node in nodes:
+                    await node.on_stop()
+                await bus.close()
+        if transport == "zenoh":
+            from navpatch.launcher import Launcher
+            from navpatch.shared.zenoh_bus import ZenohBus
+
+            robot = self.settings.robot_id
+            with Launcher(config_path=config_path, robot_id=robot, log_dir=out / "logs") as up:
+                await asyncio.to_thread(up.wait_ready, 60.0)
+                bus = ZenohBus(up.client_settings())
+                try:
+                    await asyncio.sleep(0.2)  # let the subscriptions propagate
+                    return await self._feed(bus)
+                finally:
+                    await bus.close()
+        raise ValueError(f"unknown transport {transport!r}; use 'inproc' or 'zenoh'")
+
+    async def _feed(self, bus) -> Recording:
+        from rich.progress import Progress
+
+        from navpatch.pipeline import Driver
+        from navpatch.ros.bag import read_bag
+        from navpatch.ros.ingest import IngestError
+        from navpatch.shared.bus import InprocBus
+        from navpatch.shared.codec import encode
+        from navpatch.shared.keys import Keys
+        from navpatch.shared.messages import DepthImage, LidarScan, Pose, RgbImage
+
+        driver = Driver(bus, Keys(self.settings.robot_id), self.settings)
+        stream = {Pose: "pose", LidarScan: "lidar", DepthImage: "depth", RgbImage: "rgb"}
+        inproc = isinstance(bus, InprocBus)
+        loop = asyncio.get_running_loop()
+        t0: tuple[int, float] | None = None
+        with Progress(disable=not self.bar, transient=True) as bar:
+            task = bar.add_task(f"replay {self.bag.name}", total=self.total)
+            for topic, _, stamp_ns, raw in read_bag(self.bag, self.routes):
+                self.read += 1
+                bar.advance(task)
+                if self.realtime:  # the recorded pace, from the bag's log times
+                    t0 = t0 or (stamp_ns, loop.time())
+                    wait = (stamp_ns - t0[0]) / 1e9 / self.rate - (loop.time() - t0[1])
+                    if wait > 0:
+                        await asyncio.sleep(wait)
+                try:
+                    msgs = self.core.handle(self.routes[topic], raw)
+                except IngestError as exc:
+                    self.rejected[exc.reason] += 1
+                    continue
+                for msg in msgs:
+                    name = stream[type(msg)]
+                    if isinstance(msg, RgbImage) and driver.trigger.due(msg.stamp):
+                        driver.trigger.fire(msg.stamp)
+                        driver.expected_proposals += 1
+                    driver.pub[name].put(encode(msg))
+                    self.published[name] += 1
+                    if inproc:
+                        await bus.drain()
+                    elif isinstance(msg, RgbImage) and not self.realtime:
+                        await self._wait_frame(driver, msg.seq)
+        if not inproc:
+            await driver._settle()
+        return driver.recorder.rec
+
+    async def _wait_frame(self, driver, seq: int, timeout_s: float = 10.0) -> None:
+        """Lockstep over Zenoh: until the frame's PatchSet (a frame may never complete)."""
+        try:
+            await driver.recorder.wait_for(seq, driver.expected_proposals, timeout_s)
+        except TimeoutError:
+            self.unfinished_frames += 1
