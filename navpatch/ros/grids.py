@@ -135,6 +135,7 @@ class GridStream:
     _full: np.ndarray | None = field(default=None, repr=False)
     _full_stamp: float = 0.0
     _window: tuple[int, int, int, int] | None = None
+    _last: np.ndarray | None = field(default=None, repr=False)
 
     def step(
         self, grid: GridSpec, occupancy: np.ndarray, stamp_s: float
@@ -148,17 +149,21 @@ class GridStream:
             or stamp_s < self._full_stamp
         ):
             return self._take_full(grid, occupancy, stamp_s)
+        if self._last is not None and np.array_equal(self._last, occupancy):
+            return "none", None  # the same values as the last message sent
         window = union(self._window, changed_window(self._full, occupancy))
         if window is None:
             return "none", None
         if window[2] * window[3] > self.max_update_fraction * grid.width * grid.height:
             return self._take_full(grid, occupancy, stamp_s)
         self._window = window
+        self._last = np.array(occupancy, dtype=np.int8, copy=True)
         return "update", window
 
     def _take_full(self, grid: GridSpec, occupancy: np.ndarray, stamp_s: float):
         self._grid = grid
         self._full = np.array(occupancy, dtype=np.int8, copy=True)
+        self._last = self._full
         self._full_stamp = stamp_s
         self._window = None
         return "full", None

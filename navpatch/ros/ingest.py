@@ -138,7 +138,6 @@ class IngestCore:
         ):
             return []
         pose = self.tf.lookup(self.cfg.map_frame, self.cfg.base_frame, stamp)
-        self.last_pose_stamp = stamp
         return [
             Pose(
                 stamp=stamp,
@@ -147,6 +146,12 @@ class IngestCore:
                 pose=pose,
             )
         ]
+
+    def _emit(self, pose: list[Message], msg: Message) -> list[Message]:
+        """The pose (if due) then the sensor message; the pose counts as sent from here on."""
+        if pose:
+            self.last_pose_stamp = pose[0].stamp
+        return [*pose, msg]
 
     def _sensor_frame(self, msg: Any) -> tuple[float, str, Transform]:
         """Stamp, frame and extrinsic (the frame's pose in ``base_frame``) of a sensor header."""
@@ -158,8 +163,9 @@ class IngestCore:
     def _pointcloud(self, msg: Any) -> list[Message]:
         points = sensors.cloud_points(msg)
         stamp, frame, extrinsic = self._sensor_frame(msg)
+        pose = self._pose_at(stamp)
         scan = LidarScan(stamp=stamp, frame_id=frame, extrinsic=extrinsic, points=points)
-        return [*self._pose_at(stamp), scan]
+        return self._emit(pose, scan)
 
     def _rgb(self, msg: Any, image) -> list[Message]:
         if self.camera is None:
@@ -169,6 +175,7 @@ class IngestCore:
             raise IngestError("size_mismatch", f"image {w}x{h}, camera info {self.camera.width}"
                               f"x{self.camera.height}")  # fmt: skip
         stamp, frame, extrinsic = self._sensor_frame(msg)
+        pose = self._pose_at(stamp)  # may refuse the frame: before it takes a sequence number
         rgb = RgbImage(
             stamp=stamp,
             frame_id=frame,
@@ -178,7 +185,7 @@ class IngestCore:
             image=image,
         )
         self.rgb_seq += 1
-        return [*self._pose_at(stamp), rgb]
+        return self._emit(pose, rgb)
 
     def _image(self, msg: Any) -> list[Message]:
         return self._rgb(msg, sensors.color_image(msg))
@@ -196,10 +203,11 @@ class IngestCore:
             raise IngestError("size_mismatch", f"depth {w}x{h}, camera {camera.width}x"
                               f"{camera.height}")  # fmt: skip
         stamp, frame, extrinsic = self._sensor_frame(msg)
+        pose = self._pose_at(stamp)
         image = DepthImage(
             stamp=stamp, frame_id=frame, intrinsics=camera, extrinsic=extrinsic, depth_m=depth
         )
-        return [*self._pose_at(stamp), image]
+        return self._emit(pose, image)
 
     def _odometry(self, msg: Any) -> list[Message]:
         stamp = from_time(msg.header.stamp)
