@@ -110,11 +110,10 @@ class _ZenohPublisher(RosPublisher):
         self._seq = itertools.count(1)
         cc = zenoh.CongestionControl.BLOCK if topic.qos.reliable else zenoh.CongestionControl.DROP
         if topic.qos.transient_local:
-            miss = (
-                zenoh.ext.MissDetectionConfig(sporadic_heartbeat=HEARTBEAT_PERIOD_S)
-                if topic.qos.reliable
-                else None
-            )
+            # rmw_zenoh adds miss detection to reliable transient-local publishers; it also
+            # makes zenoh-ext sequence samples by number (by timestamp, a session without
+            # timestamping refuses to declare the publisher), so every cache here has it
+            miss = zenoh.ext.MissDetectionConfig(sporadic_heartbeat=HEARTBEAT_PERIOD_S)
             self._pub = zenoh.ext.declare_advanced_publisher(
                 link.session,
                 key,
