@@ -56,14 +56,46 @@ def run(
 def up(
     config: ConfigOpt = None,
     port: Annotated[int, typer.Option(help="router port on 127.0.0.1 (0: a free one)")] = 7447,
-    services: Annotated[str, typer.Option(help="comma-separated services")] = ",".join(SERVICES),
+    services: Annotated[
+        str | None, typer.Option(help="comma-separated services (default: the profile's)")
+    ] = None,
     log_dir: Annotated[Path | None, typer.Option(help="write each service's log here")] = None,
+    profile: Annotated[
+        str, typer.Option(help="all; robot: bridge fusion patches geometry; edge: vlm grounding")
+    ] = "all",
+    router_config: Annotated[
+        Path | None,
+        typer.Option(help="router JSON5 of deploy/zenoh (access control, TLS link)", exists=True),
+    ] = None,
+    secrets_dir: Annotated[
+        Path | None, typer.Option(help="passwords and dictionaries of deploy/make_secrets.sh")
+    ] = None,
+    certs_dir: Annotated[
+        Path | None, typer.Option(help="certificates of deploy/make_certs.sh")
+    ] = None,
+    listen: Annotated[
+        list[str] | None, typer.Option(help="router listen endpoint (repeat; replaces the file's)")
+    ] = None,
+    connect: Annotated[
+        list[str] | None, typer.Option(help="router connect endpoint, e.g. tls/robot:7448")
+    ] = None,
+    workers: Annotated[
+        list[str] | None, typer.Option(help="SERVICE=N workers, e.g. grounding=3 (repeat)")
+    ] = None,
 ) -> None:
-    """Start a loopback router and every service as its own process; Ctrl-C stops them all."""
-    from navpatch.launcher import Launcher
+    """Start a router and the profile's services, each its own process; Ctrl-C stops them all."""
+    from navpatch.launcher import PROFILES, Launcher
 
+    if profile not in PROFILES:
+        raise typer.BadParameter(f"unknown profile {profile!r}; known: {', '.join(PROFILES)}")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
-    names = [s.strip() for s in services.split(",") if s.strip()]
+    names = [s.strip() for s in services.split(",") if s.strip()] if services else PROFILES[profile]
+    counts = {}
+    for item in workers or []:
+        name, _, n = item.partition("=")
+        if not n.isdigit() or int(n) < 1:
+            raise typer.BadParameter(f"--workers {item!r}: expected SERVICE=N with N >= 1")
+        counts[name] = int(n)
     stop = False
 
     def on_signal(*_):
@@ -73,7 +105,17 @@ def up(
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     launcher = Launcher(
-        config_path=str(config) if config else None, services=names, port=port, log_dir=log_dir
+        config_path=str(config) if config else None,
+        services=names,
+        port=port,
+        log_dir=log_dir,
+        workers=counts,
+        router_config_path=str(router_config) if router_config else None,
+        profile=profile,
+        secrets_dir=secrets_dir,
+        certs_dir=certs_dir,
+        listen=listen or None,
+        connect=connect or None,
     )
     launcher.start()
     try:

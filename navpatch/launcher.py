@@ -5,6 +5,13 @@ starts each service as a fresh interpreter (``python -m navpatch.services.<name>
 of a process holding a session) connected to it as a client. It waits for every service's
 liveliness token, reports a service that dies, and on stop sends SIGTERM, then SIGKILL to what
 is still running after a grace period, and closes the router session last.
+
+Deployment without Docker: a profile picks the services of one machine (``robot``: bridge,
+fusion, patches, geometry; ``edge``: vlm, grounding), and a router configuration of ``deploy/zenoh``
+makes the in-process router the one that machine's container would run, access control and TLS
+link included (``navpatch.router``); with a secrets folder each service then connects as its own
+user, its password read from ``<secrets>/<service>.password``. ``kill`` and ``restart`` single
+services out (fault tests); ``workers`` runs several workers of a service (grounding).
 """
 
 from __future__ import annotations
@@ -25,10 +32,18 @@ from pathlib import Path
 import zenoh
 
 from navpatch.nodes import SERVICES
+from navpatch.router import PROFILE_DICTIONARY, Localisation, router_config
 from navpatch.shared.keys import Keys
 from navpatch.shared.zenoh_bus import ZenohSettings
 
 log = logging.getLogger(__name__)
+
+PROFILES: dict[str, tuple[str, ...]] = {
+    "all": SERVICES,
+    "robot": ("bridge", "fusion", "patches", "geometry"),
+    "edge": ("vlm", "grounding"),
+}
+"""The services each machine of the robot/edge split runs (the compose file's profiles)."""
 
 
 def free_port() -> int:
@@ -38,10 +53,16 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def child_id(name: str, worker: str = "0") -> str:
+    """How the launcher names a child: the service, or ``service.worker`` beyond worker 0."""
+    return name if worker == "0" else f"{name}.{worker}"
+
+
 @dataclass
 class Child:
     name: str
     proc: subprocess.Popen
+    worker: str = "0"
     reported: bool = False
 
 
@@ -55,17 +76,33 @@ class Launcher:
     port: int = 0
     log_dir: Path | None = None
     extra_env: dict[str, str] = field(default_factory=dict)
+    workers: dict[str, int] = field(default_factory=dict)
+    router_config_path: str | None = None
+    profile: str = "all"
+    secrets_dir: Path | None = None
+    certs_dir: Path | None = None
+    listen: list[str] | None = None
+    connect: list[str] | None = None
     children: dict[str, Child] = field(default_factory=dict)
     router: zenoh.Session | None = None
-    _alive: set[str] = field(default_factory=set)
+    _alive: set[tuple[str, str]] = field(default_factory=set)
     _lock: threading.Lock = field(default_factory=threading.Lock)
 
     @property
     def endpoint(self) -> str:
         return f"tcp/127.0.0.1:{self.port}"
 
-    def client_settings(self) -> ZenohSettings:
-        return ZenohSettings(mode="client", connect=[self.endpoint])
+    def client_settings(self, user: str | None = None) -> ZenohSettings:
+        """Settings of a client of this router (as ``user`` when the router checks passwords)."""
+        if user is None or self.secrets_dir is None:
+            return ZenohSettings(mode="client", connect=[self.endpoint])
+        secret = str(self.secrets_dir / f"{user}.password")
+        return ZenohSettings(
+            mode="client", connect=[self.endpoint], user=user, password_file=secret
+        )
+
+    def expected(self) -> set[tuple[str, str]]:
+        return {(n, str(w)) for n in self.services for w in range(self.workers.get(n, 1))}
 
     def __enter__(self) -> Launcher:
         self.start()
@@ -79,14 +116,28 @@ class Launcher:
         if unknown:
             raise ValueError(f"unknown services {sorted(unknown)}; known: {', '.join(SERVICES)}")
         self.port = self.port or free_port()
-        router_cfg = ZenohSettings(mode="router", connect=[], listen=[self.endpoint])
-        self.router = zenoh.open(router_cfg.to_zenoh())
+        self.router = zenoh.open(self._router_config())
         keys = Keys(self.robot_id)
         self._liveliness = self.router.liveliness().declare_subscriber(
             keys.key("alive", "**"), self._on_token, history=True
         )
         for name in self.services:
-            self.spawn(name)
+            for worker in range(self.workers.get(name, 1)):
+                self.spawn(name, str(worker))
+
+    def _router_config(self) -> zenoh.Config:
+        if self.router_config_path is None:
+            return ZenohSettings(mode="router", connect=[], listen=[self.endpoint]).to_zenoh()
+        local = Localisation(self.secrets_dir, self.certs_dir, PROFILE_DICTIONARY.get(self.profile))
+        listen = self.listen
+        if listen is None:  # the file's endpoints, its tcp ones on this launcher's port
+            cfg = router_config(self.router_config_path, local=local)
+            listen = [
+                _with_port(e, self.port) for e in json.loads(cfg.get_json("listen/endpoints"))
+            ]
+        return router_config(
+            self.router_config_path, local=local, listen=listen, connect=self.connect
+        )
 
     def spawn(self, name: str, worker: str = "0") -> None:
         env = dict(os.environ)
@@ -94,67 +145,101 @@ class Launcher:
         env["NAVPATCH_ZENOH__MODE"] = "client"
         env["NAVPATCH_ZENOH__CONNECT"] = json.dumps([self.endpoint])
         env["NAVPATCH_ROBOT_ID"] = self.robot_id
+        if self.secrets_dir is not None:
+            env["NAVPATCH_ZENOH__USER"] = name
+            env["NAVPATCH_ZENOH__PASSWORD_FILE"] = str(self.secrets_dir / f"{name}.password")
         cmd = [sys.executable, "-m", f"navpatch.services.{name}", "--worker", worker]
         if self.config_path:
             cmd += ["--config", str(self.config_path)]
+        cid = child_id(name, worker)
         out = subprocess.DEVNULL
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
-            out = open(self.log_dir / f"{name}.log", "ab")  # noqa: SIM115 - owned by the child
+            out = open(self.log_dir / f"{cid}.log", "ab")  # noqa: SIM115 - owned by the child
         proc = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT)
-        self.children[name] = Child(name, proc)
-        log.info("started %s (pid %d)", name, proc.pid)
+        self.children[cid] = Child(name, proc, worker)
+        log.info("started %s (pid %d)", cid, proc.pid)
+
+    def kill(self, cid: str, sig: int = signal.SIGKILL) -> None:
+        """Send ``sig`` to one child (``child_id`` naming): SIGKILL, SIGSTOP, SIGCONT..."""
+        self.children[cid].proc.send_signal(sig)
+        if sig in (signal.SIGKILL, signal.SIGTERM):
+            self.children[cid].proc.wait(10)
+            self.children[cid].reported = True  # an intended death is not reported by check()
+
+    def restart(self, cid: str) -> None:
+        """Start a child again (after ``kill``) with the same service and worker."""
+        child = self.children[cid]
+        if child.proc.poll() is None:
+            raise RuntimeError(f"{cid} is still running")
+        self.spawn(child.name, child.worker)
 
     def _on_token(self, sample: zenoh.Sample) -> None:
-        service = str(sample.key_expr).split("/")[3]
+        parts = str(sample.key_expr).split("/")
+        member = (parts[3], parts[4] if len(parts) > 4 else "0")
         with self._lock:
             if sample.kind == zenoh.SampleKind.PUT:
-                self._alive.add(service)
+                self._alive.add(member)
             else:
-                self._alive.discard(service)
+                self._alive.discard(member)
 
     def alive(self) -> set[str]:
+        """Services with at least one live worker (by their liveliness tokens)."""
+        with self._lock:
+            return {service for service, _ in self._alive}
+
+    def alive_workers(self) -> set[tuple[str, str]]:
         with self._lock:
             return set(self._alive)
 
-    def wait_ready(self, timeout_s: float = 30.0) -> None:
-        """Block until every service has declared its liveliness token."""
+    def wait_ready(self, timeout_s: float = 30.0, *, members: set | None = None) -> None:
+        """Block until every service (each worker) has declared its liveliness token."""
+        want = members if members is not None else self.expected()
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             self.check()
-            if set(self.services) <= self.alive():
+            if want <= self.alive_workers():
                 return
             time.sleep(0.05)
-        missing = sorted(set(self.services) - self.alive())
+        missing = sorted(want - self.alive_workers())
         raise TimeoutError(f"services not up after {timeout_s:.0f} s: {missing}")
 
     def check(self) -> list[str]:
         """Names of services that died since the last check (each reported once)."""
         dead = []
-        for child in self.children.values():
+        for cid, child in self.children.items():
             rc = child.proc.poll()
             if rc is not None and not child.reported:
                 child.reported = True
-                dead.append(child.name)
-                log.error("service %s exited with code %s", child.name, rc)
+                dead.append(cid)
+                log.error("service %s exited with code %s", cid, rc)
         return dead
 
     def stop(self, grace_s: float = 5.0) -> dict[str, int | None]:
         """SIGTERM every child, SIGKILL stragglers, close the router; the exit codes."""
         for child in self.children.values():
             if child.proc.poll() is None:
+                child.proc.send_signal(signal.SIGCONT)  # a stopped child cannot handle SIGTERM
                 child.proc.send_signal(signal.SIGTERM)
         deadline = time.monotonic() + grace_s
-        for child in self.children.values():
+        for cid, child in self.children.items():
             try:
                 child.proc.wait(max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
-                log.error("service %s ignored SIGTERM; killing it", child.name)
+                log.error("service %s ignored SIGTERM; killing it", cid)
                 child.proc.kill()
                 child.proc.wait()
-        codes = {c.name: c.proc.returncode for c in self.children.values()}
+        codes = {cid: c.proc.returncode for cid, c in self.children.items()}
         if self.router is not None:
             self._liveliness.undeclare()
             self.router.close()
             self.router = None
         return codes
+
+
+def _with_port(endpoint: str, port: int) -> str:
+    """``tcp/host:p`` -> ``tcp/host:port``; other endpoints unchanged."""
+    if not endpoint.startswith("tcp/"):
+        return endpoint
+    host = endpoint[len("tcp/") :].rsplit(":", 1)[0]
+    return f"tcp/{host}:{port}"

@@ -6,6 +6,9 @@
   DROP otherwise (high-rate sensor streams, where the newest sample is what matters).
 * The session is always closed (``close``), or the process hangs at exit.
 * Never fork after opening: services are started as fresh interpreters (see ``launcher``).
+* Credentials: a service names its Zenoh user; the password is read from a file (a Docker
+  secret) or an environment variable when the session opens, so it is never a settings value,
+  never in the effective configuration that services log, and never in a message.
 """
 
 from __future__ import annotations
@@ -14,6 +17,8 @@ import asyncio
 import contextlib
 import json
 import logging
+import os
+from pathlib import Path
 
 import zenoh
 from pydantic import BaseModel, Field
@@ -32,6 +37,37 @@ class ZenohSettings(BaseModel):
     connect: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
     listen: list[str] = Field(default_factory=list)
     multicast_scouting: bool = False
+    user: str | None = Field(
+        None, description="Zenoh user name (usrpwd authentication); None: no credentials"
+    )
+    password_file: str | None = Field(
+        None, description="file holding the user's password (a Docker secret); wins over env"
+    )
+    password_env: str = Field(
+        "NAVPATCH_ZENOH_PASSWORD", description="environment variable holding the password"
+    )
+    tls_root_ca: str | None = Field(None, description="CA certificate for tls/ endpoints")
+    tls_cert: str | None = Field(None, description="own certificate for mutual TLS")
+    tls_key: str | None = Field(None, description="own private key for mutual TLS")
+
+    def password(self) -> str:
+        """The user's password from ``password_file`` or ``$password_env`` (never logged)."""
+        if self.password_file:
+            try:
+                value = Path(self.password_file).read_text(encoding="utf-8").strip()
+            except OSError as err:
+                detail = f"cannot read zenoh password_file {self.password_file}: {err}"
+                raise ValueError(detail) from None
+            if not value:
+                raise ValueError(f"zenoh password_file {self.password_file} is empty")
+            return value
+        value = os.environ.get(self.password_env, "").strip()
+        if not value:
+            raise ValueError(
+                f"zenoh user {self.user!r} has no password: "
+                f"set password_file or ${self.password_env}"
+            )
+        return value
 
     def to_zenoh(self) -> zenoh.Config:
         cfg = zenoh.Config()
@@ -40,6 +76,19 @@ class ZenohSettings(BaseModel):
         if self.listen or self.mode == "router":
             cfg.insert_json5("listen/endpoints", json.dumps(self.listen))
         cfg.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        if self.user is not None:
+            auth = {"user": self.user, "password": self.password()}
+            cfg.insert_json5("transport/auth/usrpwd", json.dumps(auth))
+        tls = {
+            "root_ca_certificate": self.tls_root_ca,
+            "connect_certificate": self.tls_cert,
+            "connect_private_key": self.tls_key,
+        }
+        tls = {k: v for k, v in tls.items() if v}
+        if self.tls_cert and self.tls_key:
+            tls["enable_mtls"] = True
+        if tls:
+            cfg.insert_json5("transport/link/tls", json.dumps(tls))
         return cfg
 
 
@@ -54,6 +103,8 @@ class _ZenohPublisher(Publisher):
 
 class ZenohBus(Bus):
     """A bus on one Zenoh session, bound to the running event loop."""
+
+    realtime = True
 
     def __init__(self, settings: ZenohSettings | None = None, session: zenoh.Session | None = None):
         super().__init__()
@@ -74,7 +125,7 @@ class ZenohBus(Bus):
         return found
 
     def _attach(self, sub: Subscription) -> None:
-        loop, push = self._loop, sub.inbox.push
+        loop, push = self._loop, sub.offer
 
         def on_sample(sample: zenoh.Sample) -> None:
             item = (str(sample.key_expr), sample.payload.to_bytes())
