@@ -4,7 +4,9 @@ A service sees three things: ``publisher(key, reliable=...)`` to put payloads, `
 handler, capacity=..., latest_only=...)`` to receive them, and ``declare_token(key)`` to say it
 is alive. Each subscription owns an ``Inbox``: a bounded drop-oldest buffer that counts what it
 drops, drained by one task that awaits the handler item by item. An expensive consumer asks for
-``latest_only`` (capacity 1) so that a slow frame never builds a queue.
+``latest_only`` (capacity 1) so that a slow frame never builds a queue; an ``accept`` predicate
+filters payloads before they reach the inbox (a grounding worker keeps only its share of frames,
+so that another worker's frame never pushes its own out of a latest-only inbox).
 
 ``InprocBus`` delivers within one event loop, with exactly the same semantics, so the whole
 pipeline runs in one process for tests and benchmarks on the same stage code; ``ZenohBus`` (in
@@ -64,6 +66,8 @@ class Subscription:
     key: str
     inbox: Inbox
     handler: Handler
+    accept: Callable[[str, bytes], bool] | None = None
+    skipped: int = 0
     busy: bool = False
     task: asyncio.Task | None = field(default=None, repr=False)
 
@@ -82,6 +86,13 @@ class Subscription:
             finally:
                 self.busy = False
 
+    def offer(self, item: tuple[str, bytes]) -> None:
+        """Push ``item`` into the inbox unless ``accept`` turns it down (counted as skipped)."""
+        if self.accept is not None and not self.accept(*item):
+            self.skipped += 1
+            return
+        self.inbox.push(item)
+
     @property
     def idle(self) -> bool:
         return not self.busy and len(self.inbox) == 0
@@ -95,7 +106,14 @@ class Publisher(ABC):
 
 
 class Bus(ABC):
-    """Publish/subscribe transport used by every service node."""
+    """Publish/subscribe transport used by every service node.
+
+    ``realtime`` says whether the nodes on it run as live processes that beat on the wall clock
+    (Zenoh), so that wall-clock watchdogs on heartbeats apply; the in-process bus runs nodes in
+    lockstep without heartbeat loops, and its watchdogs stay off.
+    """
+
+    realtime = False
 
     def __init__(self) -> None:
         self.subscriptions: list[Subscription] = []
@@ -105,10 +123,16 @@ class Bus(ABC):
         """A publisher; ``reliable`` asks for BLOCK congestion control (maps, patch events)."""
 
     def subscribe(
-        self, key: str, handler: Handler, *, capacity: int = 64, latest_only: bool = False
+        self,
+        key: str,
+        handler: Handler,
+        *,
+        capacity: int = 64,
+        latest_only: bool = False,
+        accept: Callable[[str, bytes], bool] | None = None,
     ) -> Subscription:
         """Deliver payloads on ``key`` (a key expression) to ``handler`` in arrival order."""
-        sub = Subscription(key, Inbox(1 if latest_only else capacity), handler)
+        sub = Subscription(key, Inbox(1 if latest_only else capacity), handler, accept)
         sub.task = asyncio.get_running_loop().create_task(sub.pump(), name=f"sub:{key}")
         self.subscriptions.append(sub)
         self._attach(sub)
@@ -120,6 +144,11 @@ class Bus(ABC):
     @abstractmethod
     def declare_token(self, key: str) -> object:
         """Declare a liveliness token; it lives until the bus closes."""
+
+    @abstractmethod
+    def watch_liveliness(self, key: str, on_change: Callable[[str, bool], None]) -> None:
+        """Call ``on_change(token_key, alive)`` in the loop for tokens under ``key``: the ones
+        already declared first, then each appearance and disappearance."""
 
     async def close(self) -> None:
         for sub in self.subscriptions:
@@ -168,6 +197,7 @@ class InprocBus(Bus):
         super().__init__()
         self.tokens: set[str] = set()
         self.published = 0
+        self._watchers: list[tuple[str, Callable[[str, bool], None]]] = []
 
     def publisher(self, key: str, *, reliable: bool = False) -> Publisher:
         return _InprocPublisher(self, key)
@@ -179,11 +209,29 @@ class InprocBus(Bus):
         self.published += 1
         for sub in self.subscriptions:
             if key_matches(sub.key, key):
-                sub.inbox.push((key, payload))
+                sub.offer((key, payload))
 
     def declare_token(self, key: str) -> object:
         self.tokens.add(key)
+        self._notify(key, True)
         return key
+
+    def undeclare_token(self, key: str) -> None:
+        """Drop a token, as a dying process's session would (tests)."""
+        if key in self.tokens:
+            self.tokens.discard(key)
+            self._notify(key, False)
+
+    def watch_liveliness(self, key: str, on_change: Callable[[str, bool], None]) -> None:
+        self._watchers.append((key, on_change))
+        for token in sorted(self.tokens):
+            if key_matches(key, token):
+                on_change(token, True)
+
+    def _notify(self, token: str, alive: bool) -> None:
+        for key, on_change in self._watchers:
+            if key_matches(key, token):
+                on_change(token, alive)
 
     async def drain(self, timeout_s: float = 30.0) -> None:
         """Wait until every inbox is empty and no handler runs (lockstep replay, tests)."""

@@ -66,7 +66,7 @@ class Service:
         self.counters: Counter[str] = Counter()
         self.timings_ms: deque[float] = deque(maxlen=512)
         self.last_stamp: float | None = None
-        self._inputs: list[tuple[str, type[Message], Callable, int, bool]] = []
+        self._inputs: list[tuple[str, type[Message], Callable, int, bool, Callable | None]] = []
         self._started = time.monotonic()
         self._stopping = asyncio.Event()
         self._heartbeat: Publisher | None = None
@@ -83,9 +83,11 @@ class Service:
         *,
         capacity: int = 64,
         latest_only: bool = False,
+        accept: Callable[[str, bytes], bool] | None = None,
     ) -> None:
-        """Receive ``schema`` messages on ``key``; declared before ``start``."""
-        self._inputs.append((key, schema, handler, capacity, latest_only))
+        """Receive ``schema`` messages on ``key``; declared before ``start``. ``accept`` filters
+        raw payloads before the inbox (see ``Bus.subscribe``)."""
+        self._inputs.append((key, schema, handler, capacity, latest_only, accept))
 
     def output(self, key: str, *, reliable: bool = False) -> Output:
         return Output(self, self.bus.publisher(key, reliable=reliable))
@@ -94,9 +96,13 @@ class Service:
 
     async def start(self) -> None:
         """Subscribe every input, declare the liveliness token, start the heartbeat."""
-        for key, schema, handler, capacity, latest_only in self._inputs:
+        for key, schema, handler, capacity, latest_only, accept in self._inputs:
             self.bus.subscribe(
-                key, self._wrap(schema, handler), capacity=capacity, latest_only=latest_only
+                key,
+                self._wrap(schema, handler),
+                capacity=capacity,
+                latest_only=latest_only,
+                accept=accept,
             )
         self.bus.declare_token(self.keys.liveliness(self.name, self.worker))
         self._heartbeat = self.bus.publisher(self.keys.heartbeat(self.name, self.worker))

@@ -27,6 +27,25 @@ class FusionConfig(BaseModel):
             "while everything else, the 5 Hz schedule included, stays the same (ours)."
         ),
     )
+    patch_silence_s: float = Field(
+        2.0,
+        gt=0,
+        description=(
+            "s of sensor time; the patch stream is silent when the sensor clock runs this far "
+            "ahead of the newest patch set: REMOVE patches are dropped at once, ADD/EXTEND kept "
+            "until their expires_at, ticks follow the sensor clock (ours: fail-safe)."
+        ),
+    )
+    patch_heartbeat_timeout_s: float | None = Field(
+        2.0,
+        gt=0,
+        description=(
+            "s of wall clock; over a live bus (Zenoh processes) the patch stream is also silent "
+            "when no patch worker holds a liveliness token, or none sent a heartbeat or patch "
+            "set for this long (a stalled process keeps its token). None: sensor time only "
+            "(ours: fail-safe)."
+        ),
+    )
     inflation_radius_m: float = Field(
         0.05,
         ge=0,

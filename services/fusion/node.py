@@ -2,12 +2,18 @@
 
 Inputs feed a ``FusionSchedule`` (pure); every costmap it returns is published reliably (BLOCK:
 a map must arrive). The static map is loaded once at start from ``FusionConfig.map_yaml``.
+
+Over a live bus the node also watches the patch service on the wall clock (``PeerWatch``: its
+liveliness tokens and heartbeats, and the patch sets themselves as signs of life) and tells the
+schedule when the link goes down or comes back: a killed patch service takes its REMOVE patches
+with it at once, a stalled one after ``patch_heartbeat_timeout_s``.
 """
 
 from __future__ import annotations
 
 from navpatch.shared.bus import Bus
 from navpatch.shared.keys import Keys
+from navpatch.shared.liveness import PeerWatch
 from navpatch.shared.messages import Costmap, LidarScan, PatchSet, Pose
 from navpatch.shared.service import Service
 from navpatch.shared.timeline import PoseHistory
@@ -25,9 +31,31 @@ class FusionNode(Service):
         self.poses = PoseHistory()
         self.schedule = FusionSchedule(FusionCore(config), self.poses.matrix_at)
         self.out = self.output(keys.costmap, reliable=True)
-        self.on(keys.patch_set, PatchSet, self._feed(self.schedule.add_patch_set), capacity=256)
+        self.patch_watch: PeerWatch | None = None
+        if config.patch_heartbeat_timeout_s and bus.realtime:
+            self.schedule.patch_link_up = False  # until a patch worker shows up
+            self.patch_watch = PeerWatch(
+                bus, keys, "patches", config.patch_heartbeat_timeout_s, self.on_patch_link
+            )
+        self.on(keys.patch_set, PatchSet, self.on_patch_set, capacity=256)
         self.on(keys.lidar, LidarScan, self._feed(self.schedule.add_scan), capacity=16)
         self.on(keys.pose, Pose, self.on_pose, capacity=256)
+
+    async def on_start(self) -> None:
+        if self.patch_watch is not None:
+            self.patch_watch.start()
+
+    async def on_stop(self) -> None:
+        if self.patch_watch is not None:
+            await self.patch_watch.stop()
+
+    def on_patch_link(self, alive: frozenset[str]) -> None:
+        self._publish(self.schedule.set_patch_link(bool(alive)))
+
+    def on_patch_set(self, ps: PatchSet) -> None:
+        if self.patch_watch is not None:
+            self.patch_watch.touch_all()
+        self._publish(self.schedule.add_patch_set(ps))
 
     def on_pose(self, pose: Pose) -> None:
         self.poses.add(pose)

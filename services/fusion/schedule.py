@@ -8,9 +8,11 @@ whatever order the network delivered them in:
   per processed frame, after the frame's sensors, so a set stamped ``t`` means everything up to
   ``t`` is in. Tick ``T`` uses the newest set stamped ``<= T`` and the scans stamped ``<= T``.
 * fail-safe (ours, the paper leaves it open): when the sensor clock runs more than
-  ``patch_silence_s`` ahead of the patch clock, the patch stream is taken as silent; ticks follow
-  the sensor clock, REMOVE patches are dropped at once (never clear an obstacle on stale
-  information) and ADD/EXTEND patches are kept until their own ``expires_at``.
+  ``patch_silence_s`` ahead of the patch clock, or the node reports the patch service gone
+  (``set_patch_link(False)``: no live token, or no heartbeat within its wall-clock timeout), the
+  patch stream is taken as silent; ticks follow the sensor clock, REMOVE patches are dropped at
+  once (never clear an obstacle on stale information) and ADD/EXTEND patches are kept until their
+  own ``expires_at``.
 
 Scans are held until their tick so that a scan newer than ``T`` never leaks into tick ``T``.
 """
@@ -48,11 +50,12 @@ class _Scan:
 class FusionSchedule:
     """Pure tick logic around a ``FusionCore``; the node feeds it and publishes what it returns."""
 
-    def __init__(self, core: FusionCore, pose_at: PoseLookup, patch_silence_s: float = 2.0):
+    def __init__(self, core: FusionCore, pose_at: PoseLookup, patch_silence_s: float | None = None):
         self.core = core
         self.pose_at = pose_at
         self.rate_hz = core.config.publish_rate_hz
-        self.patch_silence_s = patch_silence_s
+        self.patch_silence_s = patch_silence_s or core.config.patch_silence_s
+        self.patch_link_up = True
         self.next_tick: int | None = None
         self.seq = 0
         self.patch_clock = -math.inf
@@ -86,11 +89,20 @@ class FusionSchedule:
         self.sensor_clock = max(self.sensor_clock, stamp)
         return self._advance()
 
+    def set_patch_link(self, up: bool) -> list[Costmap]:
+        """The node's wall-clock view of the patch service (tokens and heartbeats); when it goes
+        down, the ticks due on the sensor clock are composed at once, without REMOVE."""
+        if up != self.patch_link_up:
+            self.counters["patch_link_lost" if not up else "patch_link_restored"] += 1
+        self.patch_link_up = up
+        return self._advance()
+
     # ticking -------------------------------------------------------------------------------
 
     @property
     def patches_silent(self) -> bool:
-        return self.sensor_clock - self.patch_clock > self.patch_silence_s
+        stale = self.sensor_clock - self.patch_clock > self.patch_silence_s
+        return stale or not self.patch_link_up
 
     def _advance(self) -> list[Costmap]:
         silent = self.patches_silent

@@ -74,6 +74,13 @@ class PatchConfig(BaseModel):
         "a full window length and only a stale region would be left to attract associations)",
     )
 
+    snapshot_path: str | None = Field(
+        None,
+        description="file where the node keeps a snapshot of its instances and patches, written "
+        "after every change and reloaded at start, so that a restart loses nothing; None: no "
+        "snapshot (ours)",
+    )
+
     @field_validator("strategy")
     @classmethod
     def _known_strategy(cls, v: str) -> str:

@@ -4,9 +4,15 @@ Observations drive the update strategy; poses advance the sensor clock alone, so
 object is no longer observed is still revoked when its lifetime ends. Each processed observation
 set publishes the events it caused, then the full active ``PatchSet`` (both reliable: fusion must
 not miss a REMOVE being revoked).
+
+With ``snapshot_path`` set, the state is reloaded at start and saved after every change (see
+``persist``), and the node republishes its active set once it is up, so a restart loses neither
+instances nor patches, and fusion gets its patches back without waiting for an observation.
 """
 
 from __future__ import annotations
+
+import logging
 
 from navpatch.shared.bus import Bus
 from navpatch.shared.keys import Keys
@@ -15,6 +21,9 @@ from navpatch.shared.service import Rejected, Service
 
 from .config import PatchConfig
 from .core import PatchCore, StampOutOfOrder
+from .persist import load_snapshot, save_snapshot
+
+log = logging.getLogger(__name__)
 
 
 class PatchNode(Service):
@@ -22,7 +31,21 @@ class PatchNode(Service):
 
     def __init__(self, bus: Bus, keys: Keys, config: PatchConfig, **kw):
         super().__init__(bus, keys, **kw)
-        self.core = PatchCore(config)
+        self.snapshot_path = config.snapshot_path
+        restored = load_snapshot(self.snapshot_path, config) if self.snapshot_path else None
+        self.core = restored or PatchCore(config)
+        self.restored = restored is not None
+        if restored is not None:
+            stamps = [s for s in (restored._newest_update, restored._newest_tick) if s is not None]
+            self.last_stamp = max(stamps) if stamps else None
+            n = len(restored.active_patches())
+            log.info(
+                "patches restored from %s: %d instances, %d patches, newest stamp %s",
+                self.snapshot_path,
+                len(restored.tracks),
+                n,
+                self.last_stamp,
+            )
         self.events = self.output(keys.patch_events, reliable=True)
         self.active = self.output(keys.patch_set, reliable=True)
         self.on(keys.observations, ObservationSet, self.on_observations, capacity=256)
@@ -34,6 +57,7 @@ class PatchNode(Service):
         except StampOutOfOrder as exc:
             raise Rejected("stamp_out_of_order", str(exc)) from None
         self.last_stamp = obs.stamp
+        self._save()
         self._publish(events)
         patch_set.image_seq = obs.image_seq
         self.active.put(patch_set)
@@ -44,8 +68,20 @@ class PatchNode(Service):
         events = self.core.tick(pose.stamp)
         if events:
             self.last_stamp = pose.stamp
+            patch_set = self.core.patch_set(pose.stamp)
+            self._save()
             self._publish(events)
-            self.active.put(self.core.patch_set(pose.stamp))
+            self.active.put(patch_set)
+
+    async def on_start(self) -> None:
+        if self.restored and self.last_stamp is not None:
+            self.active.put(self.core.patch_set(self.last_stamp))
+            self._save()
+
+    def _save(self) -> None:
+        """Snapshot before publishing: what fusion saw is never newer than what a restart has."""
+        if self.snapshot_path:
+            save_snapshot(self.core, self.snapshot_path)
 
     def _publish(self, events: list[PatchEvent]) -> None:
         for ev in events:
