@@ -47,3 +47,34 @@ fusion:
   map_yaml: out/demo/static_map.yaml   # a Nav2 map_server map (YAML + PGM)
   inflation_radius_m: 0.05
   publish_rate_hz: 5.0
+
+bridge:
+  output_frame_id: map
+  ros:                      # ROS 2 over Zenoh: rmw_zenoh or zenoh-bridge-ros2dds, no ROS install
+    enabled: true
+    key_format: rmw_zenoh   # rmw_zenoh | ros2dds
+    domain_id: 0            # ROS_DOMAIN_ID (rmw_zenoh keys)
+    namespace: ""           # ros2dds: the bridge's --namespace key prefix
+    node_name: navpatch_bridge
+    topics:
+      costmap: /navpatch/costmap                 # nav_msgs/OccupancyGrid, transient-local
+      costmap_updates: /navpatch/costmap_updates # map_msgs/OccupancyGridUpdate
+      keepout_mask: /navpatch/keepout_mask
+      filter_info: /navpatch/costmap_filter_info
+    updates: true
+    full_grid_period_s: 5.0
+    keepout: false          # true: keepout mask (ADD/EXTEND cells) + CostmapFilterInfo
+    ingest:                 # the robot's sensor topics -> the pipeline's sensor keys
+      enabled: false
+      pose_source: tf       # tf (map -> base_link) | odometry
+      base_frame: base_link
+      map_frame: map
+      topics:
+        pointcloud: /points
+        image: /camera/color/image_raw
+        compressed_image: null
+        depth: /camera/aligned_depth_to_color/image_raw
+        camera_info: /camera/color/camera_info
+        tf: /tf
+        tf_static: /tf_static
+        odometry: /odom
