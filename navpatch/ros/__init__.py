@@ -14,4 +14,5 @@ unit tests run it directly and both the bridge service (``services/bridge``) and
   with their frames resolved.
 * ``build``, ``markers``: ROS messages built from the pipeline's messages (sensors for test bags,
   patches as markers, detections) for bags and recordings.
+* ``bag``: rosbag2 folders and single MCAP files read and written (file I/O, no clock).
 """
