@@ -160,12 +160,23 @@ class Launcher:
         self.children[cid] = Child(name, proc, worker)
         log.info("started %s (pid %d)", cid, proc.pid)
 
-    def kill(self, cid: str, sig: int = signal.SIGKILL) -> None:
-        """Send ``sig`` to one child (``child_id`` naming): SIGKILL, SIGSTOP, SIGCONT..."""
-        self.children[cid].proc.send_signal(sig)
-        if sig in (signal.SIGKILL, signal.SIGTERM):
-            self.children[cid].proc.wait(10)
-            self.children[cid].reported = True  # an intended death is not reported by check()
+    def kill(self, cid: str, sig: int = signal.SIGKILL, timeout_s: float = 10.0) -> None:
+        """Send ``sig`` to one child (``child_id`` naming): SIGKILL, SIGSTOP, SIGCONT...
+
+        After SIGKILL or SIGTERM, waits for the process to end and its liveliness token to go,
+        so that a ``wait_ready`` after ``restart`` waits for the new process, not the old token.
+        """
+        child = self.children[cid]
+        child.proc.send_signal(sig)
+        if sig not in (signal.SIGKILL, signal.SIGTERM):
+            return
+        child.proc.wait(timeout_s)
+        child.reported = True  # an intended death is not reported by check()
+        deadline = time.monotonic() + timeout_s
+        while (child.name, child.worker) in self.alive_workers():
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"the liveliness token of {cid} outlived its process")
+            time.sleep(0.02)
 
     def restart(self, cid: str) -> None:
         """Start a child again (after ``kill``) with the same service and worker."""
