@@ -197,7 +197,11 @@ def _point_links(
     near = cKDTree(pt.take(px, axis=1).T).sparse_distance_matrix(
         cKDTree(pt.take(py, axis=1).T), d, output_type="ndarray"
     )
-    return vx.take(near["i"]), vy.take(near["j"])
+    x, y = vx.take(near["i"]), vy.take(near["j"])
+    # the trees hold the points of every set of the frame, which may overlap in space (an
+    # instance's LiDAR and depth points, two detections of one object): links stay in a set
+    same = v.group.take(x) == v.group.take(y)
+    return x[same], y[same]
 
 
 def _parts(v: _Voxels, first: np.ndarray, pt: np.ndarray, d2: float) -> np.ndarray:

@@ -89,3 +89,21 @@ def test_euclidean_clusters_of_many_sets_equal_one_by_one():
         np.testing.assert_array_equal(many.labels, one.labels)
         np.testing.assert_array_equal(many.median_distance_m, one.median_distance_m)
         assert many.selected == one.selected
+
+
+def test_overlapping_sets_never_link_through_the_kd_tree_branch():
+    # set 0: two dense blobs 0.13 m apart (too far to link; ~1e6 point pairs across them send
+    # the exact check to the k-d tree); set 1: the same blobs moved so that its second blob
+    # overlaps set 0's first. Links found there between the sets' points must be dropped: each
+    # set keeps its own two components, labelled from 0 (negative labels once crashed geometry)
+    rng = np.random.default_rng(0)
+
+    def blob(x: float) -> np.ndarray:
+        return np.array([x, 0.0, 2.0]) + rng.uniform(-0.05, 0.05, (3000, 3))
+
+    a = np.vstack([blob(0.0), blob(0.23)])
+    b = a - np.array([0.2, 0.0, 0.0])
+    assert a[3000:, 0].min() - a[:3000, 0].max() > D
+    for labels in linked_components([a, b], D):
+        assert labels.min() == 0 and labels.max() == 1
+        assert (labels[:3000] == labels[0]).all() and (labels[3000:] != labels[0]).all()
