@@ -4,8 +4,10 @@ The grid is layouts x configurations x trial indices. A trial's seed is ``trial_
 layout's name and the trial index, so the configurations run on paired trials (same layout,
 same seed, only the configuration differs). Trials run in spawned worker processes
 (``navpatch.sim.pool``). A trial that raises is recorded as a failed trial with its error text
-(not a success, nothing seen: it counts in SR's denominator only), and the run goes on. The report is ``write_report``'s (with the effective configuration and the error models) plus
-an ``ablation`` section: the grid, the crashed trials, wall and sim time per run.
+(not a success, nothing seen: it counts in SR's denominator only), and the run goes on. The
+report is ``write_report``'s (with the effective configuration and the error models) plus an
+``ablation`` section: the grid, the crashed trials, wall and sim time per run; every result is
+also appended to ``trials.jsonl`` as it comes in.
 
 Our choices: ``seed`` replaces the error models' evaluation seed base (default: the file's), so
 another seed gives another set of paired trials; ``timeout_s`` is sim time (``TrialSpec``); the
@@ -146,7 +148,11 @@ def run_ablation(
     workers = max(1, min(workers or os.cpu_count() or 1, len(tasks)))
     config = effective_configuration(next(iter(chosen.values())), configurations)
     t0 = time.perf_counter()
-    with progress_bar(len(tasks), f"ablation ({workers} workers)", progress) as on_done:
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    log_path = Path(out_dir) / "trials.jsonl"
+    log_path.unlink(missing_ok=True)
+    title = f"ablation ({workers} workers)"
+    with progress_bar(len(tasks), title, progress, log_path) as on_done:
         results = run_pool(tasks, workers, wall_limit_s, on_done)
     records = [result_record(r) for r in results]
     paths = write_report(out_dir, records, config=config, error_models=params)

@@ -130,7 +130,12 @@ def run_calibration(
     tasks = plan_calibration(params, chosen_layouts, trials, timeout_s)
     workers = max(1, min(workers or os.cpu_count() or 1, len(tasks)))
     t0 = time.perf_counter()
-    with progress_bar(len(tasks), f"calibration ({workers} workers)", progress) as on_done:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    log_path = out / "trials.jsonl"
+    log_path.unlink(missing_ok=True)
+    title = f"calibration ({workers} workers)"
+    with progress_bar(len(tasks), title, progress, log_path) as on_done:
         results = run_pool(tasks, workers, wall_limit_s, on_done)
     by_point: dict[tuple, list[Counts]] = {}
     crashed = 0
@@ -172,8 +177,6 @@ def run_calibration(
         "wall_time_s": time.perf_counter() - t0,
         "workers": workers,
     }
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     (out / "calibration.json").write_text(json.dumps(report, indent=2) + "\n")
     return report
 

@@ -165,8 +165,15 @@ def run_pool(
 
 
 @contextmanager
-def progress_bar(total: int, title: str, enabled: bool = True):
-    """A rich progress bar on stderr; yields the callback that advances it by one result."""
+def progress_bar(total: int, title: str, enabled: bool = True, log_path: Path | None = None):
+    """A rich progress bar on stderr; yields the callback that advances it by one result.
+
+    With ``log_path``, every result is also appended there as one JSON line as it comes in
+    (task, outcome, wall and sim time): a long run can be followed, and what finished
+    survives an interrupted one.
+    """
+    import json
+
     from rich import progress as rp
     from rich.console import Console
 
@@ -178,5 +185,10 @@ def progress_bar(total: int, title: str, enabled: bool = True):
         def on_done(r: Result) -> None:
             t, what = r["task"], r["error"] or result_record(r).failure or "success"
             bar.update(job, advance=1, x=f"{t['layout']}/{t['configuration']}: {what[:50]}")
+            if log_path is not None:
+                line = {"task": t, "outcome": what, "wall_time_s": r["wall_time_s"]}
+                line |= {"sim_time_s": r["sim_time_s"]}
+                with open(log_path, "a") as f:
+                    f.write(json.dumps(line, default=list) + "\n")
 
         yield on_done
