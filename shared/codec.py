@@ -103,3 +103,5 @@ def decode(payload: bytes | bytearray | memoryview, expected: type[M]) -> M:
         first = exc.errors()[0]
         where = ".".join(str(p) for p in first.get("loc", ()))
         raise MessageError("invalid", f"{where}: {first.get('msg', '')}"[:200]) from None
+    except Exception as exc:  # a validator that raised something else: still a bad payload
+        raise MessageError("invalid", f"{type(exc).__name__}: {exc}"[:200]) from None

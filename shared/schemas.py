@@ -85,13 +85,17 @@ def ndarray(dtype: str, ndim: int | None = None, last: int | None = None, finite
     return Annotated[np.ndarray, BeforeValidator(check)]
 
 
-def _finite(v: float) -> float:
+def _finite(v) -> float:
+    try:
+        v = float(v)
+    except (TypeError, ValueError, OverflowError):  # a list, None, bytes...: a validation error
+        raise ValueError(f"must be a number, got {type(v).__name__}") from None
     if not math.isfinite(v):
         raise ValueError("must be finite")
     return v
 
 
-FiniteFloat = Annotated[float, BeforeValidator(lambda v: _finite(float(v)))]
+FiniteFloat = Annotated[float, BeforeValidator(_finite)]
 
 
 class Model(BaseModel):

@@ -65,7 +65,10 @@ class PatchNode(Service):
     def on_pose(self, pose: Pose) -> None:
         if self.last_stamp is not None and pose.stamp <= self.last_stamp:
             return  # the sensor clock has not moved past what was processed
-        events = self.core.tick(pose.stamp)
+        try:
+            events = self.core.tick(pose.stamp)
+        except StampOutOfOrder as exc:
+            raise Rejected("stamp_out_of_order", str(exc)) from None
         if events:
             self.last_stamp = pose.stamp
             patch_set = self.core.patch_set(pose.stamp)
