@@ -18,3 +18,10 @@ class GroundingConfig(BaseModel):
         30.0, gt=0, description="ours: ignore a proposal set older than this (sensor time)"
     )
     max_detections: int = Field(64, ge=1, description="ours: cap on detections per frame")
+    worker_timeout_s: float = Field(
+        2.5,
+        gt=0,
+        description="s of wall clock; with several workers, a peer whose liveliness token is "
+        "gone, or whose heartbeat is older than this, is skipped in the round robin (ours: "
+        "2.5 heartbeat periods)",
+    )

@@ -4,6 +4,11 @@ Each RGB frame is matched with the newest proposal set whose ``valid_from`` is n
 frame's stamp (SPEC: a proposal is active until the next VLM answer); every detection the backend
 returns becomes its own instance and inherits its proposal's action. Detections whose mask does
 not match the image are dropped and counted rather than passed downstream.
+
+Several workers share the frames through ``WorkerRing``: frame ``seq`` belongs to the live worker
+at rank ``seq mod n`` among the live worker ids in order, so the frames go round robin, every
+worker decides alone (no dispatcher, no extra hop, nothing to fail in between), and a worker
+that dies or stalls drops out of every ring as soon as its peers see it go.
 """
 
 from __future__ import annotations
@@ -15,6 +20,29 @@ from navpatch.shared.messages import Detection, Detections, ProposalSet, RgbImag
 from navpatch.shared.service import Rejected
 
 from .config import GroundingConfig
+
+
+def _rank_key(worker: str) -> tuple:
+    """Numeric ids in numeric order (2 before 10), then the others by name."""
+    return (0, int(worker), "") if worker.isdigit() else (1, 0, worker)
+
+
+class WorkerRing:
+    """Which live grounding worker takes which frame (round robin by frame sequence number)."""
+
+    def __init__(self, me: str):
+        self.me = me
+        self.live: tuple[str, ...] = (me,)
+
+    def set_live(self, workers) -> None:
+        """The live peers as the liveliness watch sees them; this worker is always in."""
+        self.live = tuple(sorted({*workers, self.me}, key=_rank_key))
+
+    def owner(self, seq: int) -> str:
+        return self.live[seq % len(self.live)]
+
+    def mine(self, seq: int) -> bool:
+        return self.owner(seq) == self.me
 
 
 class GroundingCore:
