@@ -43,5 +43,3 @@ def test_peek_seq_reads_the_sequence_number_without_the_image(captured):
 
 def raw_env(payload: bytes) -> dict:
     return msgpack.unpackb(payload, raw=False)
-
-
