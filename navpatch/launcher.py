@@ -116,14 +116,32 @@ class Launcher:
         if unknown:
             raise ValueError(f"unknown services {sorted(unknown)}; known: {', '.join(SERVICES)}")
         self.port = self.port or free_port()
-        self.router = zenoh.open(self._router_config())
-        keys = Keys(self.robot_id)
-        self._liveliness = self.router.liveliness().declare_subscriber(
-            keys.key("alive", "**"), self._on_token, history=True
-        )
+        self._open_router()
         for name in self.services:
             for worker in range(self.workers.get(name, 1)):
                 self.spawn(name, str(worker))
+
+    def _open_router(self) -> None:
+        self.router = zenoh.open(self._router_config())
+        self._liveliness = self.router.liveliness().declare_subscriber(
+            Keys(self.robot_id).key("alive", "**"), self._on_token, history=True
+        )
+
+    def _close_router(self) -> None:
+        if self.router is not None:
+            self._liveliness.undeclare()
+            self.router.close()
+            self.router = None
+
+    def cut_router(self) -> None:
+        """Take the router away (fault tests): every session loses the network."""
+        self._close_router()
+        with self._lock:
+            self._alive.clear()
+
+    def restore_router(self) -> None:
+        """Bring the router back on the same endpoints; the clients reconnect by themselves."""
+        self._open_router()
 
     def _router_config(self) -> zenoh.Config:
         if self.router_config_path is None:
@@ -241,10 +259,7 @@ class Launcher:
                 child.proc.kill()
                 child.proc.wait()
         codes = {cid: c.proc.returncode for cid, c in self.children.items()}
-        if self.router is not None:
-            self._liveliness.undeclare()
-            self.router.close()
-            self.router = None
+        self._close_router()
         return codes
 
 

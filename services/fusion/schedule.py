@@ -159,4 +159,5 @@ class FusionSchedule:
         if failsafe:
             patches = [p for p in patches if p.action is not Action.REMOVE and p.expires_at > tick]
         self.core.set_patches([(p.action, p.region.to_region()) for p in patches])
+        self.counters["remove_applied"] = sum(p.action is Action.REMOVE for p in patches)
         self._applied, self._applied_failsafe = current, failsafe

@@ -209,3 +209,64 @@ def test_patch_node_restarts_from_its_snapshot_and_republishes(captured, tmp_pat
     assert encode(again.model_copy(update={"seq": 0, "image_seq": 0})) == encode(
         sets[-1].model_copy(update={"seq": 0, "image_seq": 0})
     )
+
+
+# VLM or grounding gone ----------------------------------------------------------------------
+
+
+def run_muted(settings, frames, muted: str, from_stamp: float):
+    """The in-process pipeline, with service ``muted`` deaf from ``from_stamp`` on (as if dead:
+    its subscriptions take nothing more)."""
+    from navpatch.nodes import SERVICES, build_node
+    from navpatch.pipeline import Driver
+
+    async def go():
+        bus = InprocBus()
+        subs = {}
+        nodes = []
+        for name in SERVICES:
+            n0 = len(bus.subscriptions)
+            nodes.append(build_node(name, bus, settings))
+            await nodes[-1].start()
+            subs[name] = bus.subscriptions[n0:]
+        driver = Driver(bus, K, settings)
+        early = [f for f in frames if f.stamp < from_stamp]
+        await driver.run(early)
+        for sub in subs[muted]:
+            sub.accept = lambda key, payload: False
+        if muted == "vlm":
+            driver.expected_proposals = -(10**6)  # a deaf VLM answers no more: wait for none
+        rec = await driver.run([f for f in frames if f.stamp >= from_stamp])
+        for node in nodes:
+            await node.on_stop()
+        await bus.close()
+        return rec
+
+    return asyncio.run(go())
+
+
+def test_without_grounding_nothing_new_commits_and_patches_age_out(synthetic):
+    _, settings, _, frames = synthetic
+    gone = 8.0
+    rec = run_muted(settings, frames, "grounding", gone)
+    late = [e for e in rec.events if e.stamp >= gone]
+    assert late and all(e.kind.value == "REVOKE" for e in late)  # no COMMIT, no REPLACE
+    for e in late:  # each at the end of its lifetime (SPEC: 20 s after its last valid update)
+        assert e.reason == "lifetime_expired"
+        assert e.patch.updated_at < gone + 0.5
+        assert e.stamp - e.patch.updated_at == pytest.approx(20.0, abs=0.2)
+    assert rec.final_patch_set.patches == []
+
+
+def test_without_the_vlm_the_last_proposals_age_out_then_nothing_commits(synthetic):
+    _, settings, _, frames = synthetic
+    short = settings.model_copy(
+        update={"grounding": settings.grounding.model_copy(update={"proposal_max_age_s": 6.0})}
+    )
+    gone = 4.0  # the VLM's first answer (asked at 0 s, valid from 1.8 s) is its last
+    rec = run_muted(short, frames, "vlm", gone)
+    assert [p.stamp for p in rec.proposals] == [0.0]
+    aged_out = rec.proposals[-1].valid_from + 6.0  # grounding stops using it here
+    assert [e for e in rec.events if e.kind.value == "COMMIT"]  # it did commit while in force
+    late = [e for e in rec.events if e.stamp > aged_out + 0.2]
+    assert late and all(e.kind.value == "REVOKE" for e in late)
