@@ -7,6 +7,8 @@ zenoh:
   mode: client              # peer | client | router
   connect: ["tcp/127.0.0.1:7447"]
   multicast_scouting: false
+  # user: fusion            # a router with usrpwd (deploy/zenoh/*.json5): this service's user;
+  # password_file: deploy/secrets/fusion.password   # or $NAVPATCH_ZENOH_PASSWORD; never here
 
 service:
   heartbeat_period_s: 1.0
@@ -34,6 +36,7 @@ vlm:
 grounding:
   backend: scripted
   backend_options: {synthetic_seed: 0}
+  worker_timeout_s: 2.5     # several workers (--worker ID): a silent peer is skipped after this
 
 geometry:
   cluster_distance_m: 0.12
@@ -42,11 +45,14 @@ geometry:
 patches:
   strategy: navpatch        # frame-wise | quality-only | temporal-only | navpatch
   lifetime_s: 20.0
+  # snapshot_path: out/state/patches.json   # survive a restart with instances and patches
 
 fusion:
   map_yaml: out/demo/static_map.yaml   # a Nav2 map_server map (YAML + PGM)
   inflation_radius_m: 0.05
   publish_rate_hz: 5.0
+  patch_silence_s: 2.0      # fail-safe: sensor time without patch sets -> REMOVE dropped
+  patch_heartbeat_timeout_s: 2.0   # and wall time without the patch service's heartbeat
 
 bridge:
   output_frame_id: map
