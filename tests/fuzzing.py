@@ -44,7 +44,7 @@ def bad_order(current):
         past = [st.floats(min_value=0.0, max_value=float(current)),
                 st.integers(min_value=0, max_value=int(current))]  # fmt: skip
     return st.one_of(
-        st.sampled_from([math.nan, math.inf, -math.inf, -1, -1e-9, "1.0", None, [], {}]), *past
+        st.sampled_from([math.nan, math.inf, -math.inf, -1, -1e-9, "x", None, [], {}]), *past
     )
 
 
@@ -126,12 +126,23 @@ def _order(payload: bytes) -> dict:
         return {}
 
 
+def _as_number(v) -> float | None:
+    """What pydantic's lax mode would read as a number: ints, floats, bools, numeric strings."""
+    if isinstance(v, bool | int | float):
+        return float(v)
+    if isinstance(v, str | bytes):
+        try:
+            return float(v)
+        except ValueError:
+            return None
+    return None
+
+
 def _not_later(original: dict):
     def ok(payload: bytes) -> bool:
         for k, v in _order(payload).items():
-            was = original.get(k)
-            number = isinstance(v, int | float) and not isinstance(v, bool)
-            if number and math.isfinite(v) and isinstance(was, int | float) and v > was:
+            new, was = _as_number(v), _as_number(original.get(k))
+            if new is not None and was is not None and math.isfinite(new) and new > was:
                 return False
         return True
 

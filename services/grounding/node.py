@@ -20,7 +20,7 @@ from navpatch.shared.bus import Bus
 from navpatch.shared.keys import Keys
 from navpatch.shared.liveness import PeerWatch
 from navpatch.shared.messages import ProposalSet, RgbImage
-from navpatch.shared.service import Service
+from navpatch.shared.service import Rejected, Service
 
 from .backend import GroundingBackend
 from .config import GroundingConfig
@@ -70,7 +70,12 @@ class GroundingNode(Service):
         found = []
         if active is not None and active.proposals:
             loop = asyncio.get_running_loop()
-            found = await loop.run_in_executor(None, self.backend.detect, image, active.proposals)
+            try:
+                found = await loop.run_in_executor(
+                    None, self.backend.detect, image, active.proposals
+                )
+            except ValueError as exc:  # the backend refuses this frame: count it, go on
+                raise Rejected("backend_refused", str(exc)) from None
         self.out.put(self.core.build(image, active, found))
 
     def extra_counters(self) -> dict[str, int]:

@@ -143,7 +143,8 @@ def test_fuzz(name, stream, synthetic):
         for key, payload in after:
             h.put(key, payload)
         c = h.counters
-        assert c["rejected"] == before.get("rejected", 0), dict(c)  # no good message refused
+        refused = {k: v - before.get(k, 0) for k, v in c.items() if v != before.get(k, 0)}
+        assert c["rejected"] == before.get("rejected", 0), sorted(refused.items())  # none refused
         assert c["processed"] - before["processed"] == len(after)
         assert c["errors"] == 0
         report(name, sent[0], before, dict(c))
