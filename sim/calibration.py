@@ -126,6 +126,7 @@ def run_calibration(
 ) -> dict[str, Any]:
     """Run the grid and write ``calibration.json`` into ``out_dir``; return it."""
     params = load_error_models()
+    commit = _git_commit()  # the code the workers load now, not whatever HEAD is at the end
     chosen_layouts = resolve_layouts(layouts)
     tasks = plan_calibration(params, chosen_layouts, trials, timeout_s)
     workers = max(1, min(workers or os.cpu_count() or 1, len(tasks)))
@@ -172,7 +173,7 @@ def run_calibration(
         "chosen": best,
         "within_acceptance": within,
         "crashed_trials": crashed,
-        "git_commit": _git_commit(),
+        "git_commit": commit,
         "date": datetime.date.today().isoformat(),
         "wall_time_s": time.perf_counter() - t0,
         "workers": workers,

@@ -57,12 +57,12 @@ grounding:
     min_s: 0.05  # both models' forward passes on the paper's laptop RTX 4090 take at least this
   recall:
     max: 0.95  # even large, clear objects are missed now and then by a zero-shot detector
-    area50_px: 340  # ~12 x 12 px: half the maximum recall; objects < 32^2 px lose most AP
-    log_width: 0.5  # logistic in log area: 0.10, 0.88, 0.98 x max at 50, 400, 1000 px
+    area50_px: 340  # calibrated (reasoned 150, ~12 x 12 px): ~18 x 18 px gives half the maximum recall
+    log_width: 0.5  # logistic in log area: at area50 340, 0.02, 0.58, 0.90 x max at 50, 400, 1000 px
     correlation_time_s: 0.5  # misses persist: the view changes on this scale (0.4 m at 0.8 m/s)
   min_mask_px: 20  # SAM returns nothing usable below this; smaller masks are dropped
   false_positives:
-    scale: 4  # calibration knob: multiplies every rate below (their ratios stay as reasoned)
+    scale: 4  # calibrated (reasoned 1.0, the grid's top): multiplies every rate below (ratios as reasoned)
     base_per_frame: 0.02  # per proposal: a fresh phrase at a 0.35 box threshold rarely misfires
     distance_onset_m: 2.0  # nearer than this a target is large in the image and well localised
     distance_per_m: 0.04  # per target per metre beyond onset: 0.16 per frame at 6 m (paper)
@@ -113,4 +113,4 @@ calibration:
     - "6. If no point is within acceptance_pp, say so in the report; keep the best point anyway."
     - "7. Run all four configurations with evaluation seeds (disjoint, paired across configs)."
     - "8. Report every row as it comes out; no error model or SPEC value changes after step 5."
-  record: {"commit": "2e3129b9f8775ab5ee74cc77e80b7a33a4c6facd", "date": "2026-12-14", "trials_per_layout_and_point": 2, "values": {"grounding.recall.area50_px": 340.0, "grounding.false_positives.scale": 4.0}, "frame_wise_rates": {"sr": 0.4, "fcr": 0.5914445133292002, "mcr": 0.2727272727272727, "pur": 1.0, "trials": 10, "counts": {"trials": 10, "success": 4, "committed": 1613, "false_commits": 954, "visible": 33, "missed": 9, "routed": 1613, "changed": 1613}}, "score_pp": 14.13, "within_acceptance": true}
+  record: {"commit": "a3c1c65", "note": "commit at the start of the run", "date": "2026-12-14", "trials_per_layout_and_point": 2, "values": {"grounding.recall.area50_px": 340.0, "grounding.false_positives.scale": 4.0}, "frame_wise_rates": {"sr": 0.4, "fcr": 0.5914445133292002, "mcr": 0.2727272727272727, "pur": 1.0, "trials": 10, "counts": {"trials": 10, "success": 4, "committed": 1613, "false_commits": 954, "visible": 33, "missed": 9, "routed": 1613, "changed": 1613}}, "score_pp": 14.13, "within_acceptance": true}
