@@ -7,7 +7,10 @@ committed; the next trial starts 30 s of sensor time later, so the previous patc
 revoked and the instances commit afresh. A sample is the time from putting the ``Detections``
 message to receiving a ``COMMIT`` event it caused, through the geometry and patch services:
 
-* ``zenoh``: both services as separate processes, a router in this process, all on loopback;
+* ``zenoh``: both services as separate processes in peer mode, meeting at a router in this
+  process and then linked directly, all on loopback (as the robot's services run on one host);
+* ``zenoh_via_router``: the same in client mode, every message through the router (as services
+  on different hosts, or behind access control, run);
 * ``inproc``: the same nodes on the in-process bus (codec included, no transport).
 
 Writes ``DIR/latency.json`` and the effective configuration beside it as ``DIR/config.json``.
@@ -146,11 +149,12 @@ async def _inproc(settings, frame, trials: int) -> list[float]:
         await bus.close()
 
 
-async def _zenoh(settings, frame, trials: int, out: Path) -> list[float]:
+async def _zenoh(settings, frame, trials: int, out: Path, mode: str = "peer") -> list[float]:
     from navpatch.launcher import Launcher
     from navpatch.shared.zenoh_bus import ZenohBus
 
-    with Launcher(services=("geometry", "patches"), log_dir=out / "logs") as up:
+    logs = out / f"logs_{mode}"
+    with Launcher(services=("geometry", "patches"), log_dir=logs, zenoh_mode=mode) as up:
         await asyncio.to_thread(up.wait_ready, 60.0)
         bus = ZenohBus(up.client_settings())
         try:
@@ -239,7 +243,8 @@ def run_latency_bench(out: Path, trials: int = 200) -> dict[str, Any]:
     result = {
         "detection_to_commit_ms": {
             "inproc": _stats(asyncio.run(_inproc(settings, frame, trials))),
-            "zenoh": _stats(asyncio.run(_zenoh(settings, frame, trials, out))),
+            "zenoh": _stats(asyncio.run(_zenoh(settings, frame, trials, out, "peer"))),
+            "zenoh_via_router": _stats(asyncio.run(_zenoh(settings, frame, trials, out, "client"))),
         },
         "stage_ms": stage_compute(settings, frame),
         "fusion_ms": {"grid_400": fusion_time(400), "grid_2000": fusion_time(2000)},

@@ -58,6 +58,10 @@ def child_id(name: str, worker: str = "0") -> str:
     return name if worker == "0" else f"{name}.{worker}"
 
 
+LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
+"""A peer's own listening endpoint: loopback, a port the system picks."""
+
+
 @dataclass
 class Child:
     name: str
@@ -83,6 +87,9 @@ class Launcher:
     certs_dir: Path | None = None
     listen: list[str] | None = None
     connect: list[str] | None = None
+    zenoh_mode: str = "client"
+    """``client``: every service talks through the router; ``peer``: services meet at the router
+    and then link to each other directly on loopback (one hop less each way: lower latency)."""
     children: dict[str, Child] = field(default_factory=dict)
     router: zenoh.Session | None = None
     _alive: set[tuple[str, str]] = field(default_factory=set)
@@ -94,6 +101,8 @@ class Launcher:
 
     def client_settings(self, user: str | None = None) -> ZenohSettings:
         """Settings of a client of this router (as ``user`` when the router checks passwords)."""
+        if self.zenoh_mode == "peer":
+            return ZenohSettings(mode="peer", connect=[self.endpoint], listen=[LOOPBACK_ANY_PORT])
         if user is None or self.secrets_dir is None:
             return ZenohSettings(mode="client", connect=[self.endpoint])
         secret = str(self.secrets_dir / f"{user}.password")
@@ -160,8 +169,10 @@ class Launcher:
     def spawn(self, name: str, worker: str = "0") -> None:
         env = dict(os.environ)
         env.update(self.extra_env)
-        env["NAVPATCH_ZENOH__MODE"] = "client"
+        env["NAVPATCH_ZENOH__MODE"] = self.zenoh_mode
         env["NAVPATCH_ZENOH__CONNECT"] = json.dumps([self.endpoint])
+        if self.zenoh_mode == "peer":
+            env["NAVPATCH_ZENOH__LISTEN"] = json.dumps([LOOPBACK_ANY_PORT])
         env["NAVPATCH_ROBOT_ID"] = self.robot_id
         if self.secrets_dir is not None:
             env["NAVPATCH_ZENOH__USER"] = name

@@ -1,0 +1,25 @@
+"""``navpatch bench latency`` end to end on two trials: the JSON has every key the issue names,
+and both Zenoh modes (peer links, through the router) deliver commits."""
+
+import json
+
+import pytest
+from typer.testing import CliRunner
+
+from navpatch.cli import app
+
+pytestmark = pytest.mark.integration
+
+
+def test_latency_json_keys(tmp_path):
+    result = CliRunner().invoke(app, ["bench", "latency", "--out", str(tmp_path), "--trials", "2"])
+    assert result.exit_code == 0, result.output
+    data = json.loads((tmp_path / "latency.json").read_text())
+    for path in ("zenoh", "zenoh_via_router", "inproc"):
+        stats = data["detection_to_commit_ms"][path]
+        assert stats["n"] >= 4  # four instances commit per trial
+        assert 0 < stats["median"] <= stats["p99"]
+    assert {"geometry", "patches"} <= set(data["stage_ms"])
+    assert data["fusion_ms"]["grid_2000"]["median"] > 0
+    assert data["frame"] == {"lidar_points": 20000, "depth": [240, 424], "instances": 4}
+    assert data["machine"]["cores"] >= 1
