@@ -217,7 +217,7 @@ def write_calibration(report: dict[str, Any], path: str | Path = DEFAULT_PATH) -
     }
     text, n = re.subn(
         r"(^\s*record:\s*)null.*$",
-        lambda m: m.group(1) + json.dumps(record),
+        lambda m: m.group(1) + json.dumps(record) + "  # written by navpatch bench calibrate",
         text,
         count=1,
         flags=re.M,

@@ -1,7 +1,7 @@
 """The calibration protocol's arithmetic: the grid, the score, the choice, the file edit."""
 
 import math
-import shutil
+import re
 
 import pytest
 
@@ -37,8 +37,8 @@ def test_score_sums_percentage_points(params):
 
 
 def test_ties_go_to_the_point_nearest_the_reasoned_values(params):
-    ref = current_values(params)
-    assert ref == {AREA: 150.0, SCALE: 1.0}
+    ref = {AREA: 150.0, SCALE: 1.0}  # the file's values before its calibration
+    assert current_values(params) == params.calibration.record["values"]
     rows = [
         {"point": {AREA: 340, SCALE: 4.0}, "score_pp": 5.0},
         {"point": {AREA: 225, SCALE: 1.0}, "score_pp": 5.0},
@@ -61,8 +61,11 @@ def test_every_point_runs_the_same_calibration_trials(params):
 
 
 def test_write_keeps_comments_and_loads_calibrated(tmp_path):
+    # the shipped file as it was before its calibration: status uncalibrated, no record
     path = tmp_path / "error_models.yaml"
-    shutil.copy(DEFAULT_PATH, path)
+    text = re.sub(r"(?m)^(\s*status:\s*)calibrated", r"\1uncalibrated", DEFAULT_PATH.read_text())
+    path.write_text(re.sub(r"(?m)^(\s*record:\s*)\{.*$", r"\1null", text))
+    assert load_error_models(path).calibration.status == "uncalibrated"
     report = {
         "chosen": {"point": {AREA: 225, SCALE: 2.0}, "rates": {"fcr": 0.7, "mcr": 0.2}}
         | {"score_pp": 4.0},
@@ -77,7 +80,8 @@ def test_write_keeps_comments_and_loads_calibrated(tmp_path):
     assert params.calibration.status == "calibrated"
     assert params.calibration.record["values"] == {AREA: 225, SCALE: 2.0}
     text = path.read_text()
-    assert "# ~12 x 12 px: half the maximum recall" in text  # the reason stays beside the value
+    assert "# calibrated (reasoned 150" in text  # the reason stays beside the value
     assert text.count("\n") == DEFAULT_PATH.read_text().count("\n")
+    assert "# written by navpatch bench calibrate" in text
     with pytest.raises(ValueError, match="not uncalibrated"):
         write_calibration(report, path)

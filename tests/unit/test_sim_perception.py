@@ -55,9 +55,11 @@ CHAIR = ObjectTruth(3, "chair", "chair", None, distance_m=2.0)
 
 
 def params(**values):
-    """The default error models at this test's resolution, all optional errors off unless set."""
+    """The default error models at this test's resolution, all optional errors off unless set;
+    the calibrated recall size is set back to its reasoned 150 px, which the areas here use."""
     base = {
         "reference_image_px": H * W,
+        "grounding.recall.area50_px": 150,
         "vlm.min_visible_px": 20,
         "grounding.min_mask_px": 5,
         "grounding.bleed.probability": 0.0,
@@ -141,9 +143,16 @@ def test_every_parameter_in_the_file_carries_its_reason():
             assert "#" in line, f"no reason given for: {line.strip()}"
 
 
-def test_file_is_uncalibrated_and_lists_a_valid_protocol():
+def test_file_is_calibrated_by_its_protocol():
     p = load_error_models()
-    assert p.calibration.status == "uncalibrated"
+    cal = p.calibration
+    assert cal.status == "calibrated" and cal.target == "frame-wise"
+    # the record holds the values in force, each on the grid stated before the run
+    assert cal.record["values"] == {
+        "grounding.recall.area50_px": p.grounding.recall.area50_px,
+        "grounding.false_positives.scale": p.grounding.false_positives.scale,
+    }
+    assert all(v in cal.grid[k] for k, v in cal.record["values"].items())
     assert p.calibration.target == "frame-wise"
     assert p.calibration.target_row == {"SR": 70.0, "FCR": 68.4, "MCR": 22.4, "PUR": 95.4}
     assert p.vlm.latency.median_s == 1.801 and p.grounding.latency.median_s == 0.1311
@@ -161,7 +170,8 @@ def test_recall_and_false_positive_formulas_by_hand():
     assert recall_probability(a, r) == pytest.approx(r.max / (1 + math.exp(-1)))
     assert recall_probability(4 * r.area50_px, r, scale=4.0) == pytest.approx(r.max / 2)
     assert recall_probability(0, r) == 0.0
-    fp = load_error_models().grounding.false_positives
+    reasoned = {"grounding.false_positives.scale": 1.0}  # the calibration multiplies these
+    fp = load_error_models(overrides=reasoned).grounding.false_positives
     base, stale, per = false_positive_rates(fp, math.pi / 2, [1.0, 6.0])
     assert base == pytest.approx(0.02) and stale == pytest.approx(0.15 * math.pi / 2)
     assert per == pytest.approx([0.0, 0.16])
