@@ -1,6 +1,7 @@
 # Error models of the simulated perception (navpatch.sim.perception), one reason per value.
 #
-# STATUS: these are the values BEFORE calibration (calibration.status below says so). They come
+# STATUS: calibrated (calibration.status and calibration.record below): the two free parameters
+# hold the values the protocol chose; every other value is as reasoned before any run. They come
 # from the paper's numbers where it gives them (VLM latency 1.801 s, grounding latency 131.1 ms,
 # the confidence threshold 0.65 of SPEC.md) and otherwise from what open-vocabulary detection
 # and segmentation are known to do; the paper describes its failure modes only qualitatively
