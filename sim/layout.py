@@ -23,16 +23,15 @@ from typing import Annotated, Literal
 import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, model_validator
-from scipy.spatial import ConvexHull
 
 from navpatch.shared.schemas import Action, ExtendMode, ExtentLevel
 
 from .collision import Disc, points_in_polygon, polygons_intersect
+from .shapes2d import convex_hull, densify, on_boundary, primitive_footprint
 
 LAYOUT_DIR = Path(__file__).with_name("layouts")
 EXTENT_M = {ExtentLevel.SMALL: 0.30, ExtentLevel.MEDIUM: 0.80, ExtentLevel.LARGE: 1.50}
 """SPEC's EXTEND extents, metres; ground-truth keep-out zones are built with these."""
-CIRCLE_VERTICES = 24
 """Vertices of the polygon that stands for a round footprint (cylinder or cone base)."""
 
 Metres = Annotated[float, Field(allow_inf_nan=False)]
@@ -85,7 +84,8 @@ class Solid(Spec):
     color_rgb: Rgb | None = Field(None, description="default: wall colour, or obstacle grey")
 
     def footprint(self) -> np.ndarray:
-        return _footprint(self.shape, self.center_m, self.size_m, math.radians(self.yaw_deg))
+        box = self.shape is ShapeKind.BOX
+        return primitive_footprint(box, self.center_m, self.size_m, math.radians(self.yaw_deg))
 
 
 class Part(Spec):
@@ -128,7 +128,7 @@ class KeepoutPolygon(Spec):
 
     def contains(self, xy: np.ndarray) -> np.ndarray:
         pts = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        return points_in_polygon(pts, self.shape()) | _on_boundary(pts, self.shape())
+        return points_in_polygon(pts, self.shape()) | on_boundary(pts, self.shape())
 
 
 KeepoutZone = Annotated[KeepoutDisc | KeepoutPolygon, Field(discriminator="kind")]
@@ -174,7 +174,8 @@ class ObjectSpec(Spec):
         for p in self.parts:
             ox, oy = p.offset_m
             center = (self.pose.x_m + c * ox - s * oy, self.pose.y_m + s * ox + c * oy)
-            out.append(_footprint(p.shape, center, p.size_m, yaw + math.radians(p.yaw_deg)))
+            box, turn = p.shape is ShapeKind.BOX, yaw + math.radians(p.yaw_deg)
+            out.append(primitive_footprint(box, center, p.size_m, turn))
         return out
 
     def footprint(self) -> np.ndarray:
@@ -256,7 +257,7 @@ class Layout(Spec):
                 for solid in solids:
                     if polygons_intersect(fp, solid.footprint()):
                         raise ValueError(f"layout {self.name}: {obj.name} overlaps {solid.name}")
-            if obj.keepout and not keepout_contains(obj.keepout, _densify(obj.footprint())).all():
+            if obj.keepout and not keepout_contains(obj.keepout, densify(obj.footprint())).all():
                 raise ValueError(f"layout {self.name}: keepout of {obj.name} misses its footprint")
         return self
 
@@ -312,43 +313,3 @@ def spec_keepout(obj: ObjectSpec, robot_xy: tuple[float, float]) -> list[Keepout
         KeepoutPolygon(vertices_m=[tuple(c) for c in rect]),
         KeepoutPolygon(vertices_m=[tuple(c) for c in hull]),
     ]
-
-
-def convex_hull(points: np.ndarray) -> np.ndarray:
-    """Counter-clockwise convex hull of (N, 2) points."""
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    return pts[ConvexHull(pts).vertices]
-
-
-def _footprint(shape: ShapeKind, center, size, yaw: float) -> np.ndarray:
-    """Ground polygon of a primitive: a turned rectangle, or a circle's inscribed polygon."""
-    cx, cy = center
-    if shape is ShapeKind.BOX:
-        hx, hy = size[0] / 2, size[1] / 2
-        local = np.array([[hx, -hy], [hx, hy], [-hx, hy], [-hx, -hy]])
-    else:
-        ang = np.arange(CIRCLE_VERTICES) * (2 * math.pi / CIRCLE_VERTICES)
-        local = (size[0] / 2) * np.stack([np.cos(ang), np.sin(ang)], axis=1)
-    c, s = math.cos(yaw), math.sin(yaw)
-    return local @ np.array([[c, s], [-s, c]]) + np.array([cx, cy])
-
-
-def _densify(polygon: np.ndarray, step_m: float = 0.02) -> np.ndarray:
-    """Points along a polygon's edges every ``step_m`` (and its vertices), for containment."""
-    a, b = polygon, np.roll(polygon, -1, axis=0)
-    pts = [a]
-    for p, q in zip(a, b, strict=True):
-        k = max(1, math.ceil(np.linalg.norm(q - p) / step_m))
-        pts.append(p + np.linspace(0, 1, k, endpoint=False)[:, None] * (q - p))
-    return np.concatenate(pts)
-
-
-def _on_boundary(pts: np.ndarray, polygon: np.ndarray, tol_m: float = 1e-9) -> np.ndarray:
-    """Which points lie on the polygon's edges (a keep-out zone is closed; the even-odd test of
-    ``points_in_polygon`` is strict)."""
-    a, b = polygon, np.roll(polygon, -1, axis=0)
-    d = b - a
-    rel = pts[:, None, :] - a[None]
-    t = np.clip(np.einsum("psk,sk->ps", rel, d) / np.einsum("sk,sk->s", d, d), 0.0, 1.0)
-    gap = np.linalg.norm(rel - t[..., None] * d[None], axis=2)
-    return gap.min(axis=1) <= tol_m
