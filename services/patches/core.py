@@ -39,7 +39,8 @@ from navpatch.shared.schemas import PatchEventKind
 from .association import Query, Reference, associate
 from .config import TOLERANCE, PatchConfig
 from .evidence import Sample
-from .strategies import Intake, IntakeKind, PatchState, Track, make_strategy
+from .strategies import Intake, IntakeKind, make_strategy
+from .track import PatchState, Track
 
 MAP_FRAME = "map"
 ACCEPTED = IntakeKind.ACCEPTED
