@@ -11,6 +11,10 @@ Picked in configuration as ``grounding.backend: gdino_sam2`` with ``backend_opti
    category, action, mode and extent. Boxes whose mask came out empty are dropped (no pixel means
    no 3D support downstream) and counted in ``dropped``.
 
+Any image size is taken (masks come back at that size); a frame too small or too elongated for
+the detector (``min_image_side_px``, ``max_aspect_ratio``) is refused with ``ValueError``, which
+the node counts as a rejected frame.
+
 torch and transformers are imported when the backend is constructed, not when this module is, so
 registering it costs the other services nothing. Models load once, from local folders only, and
 are warmed up with one dummy forward each; ``last_timings_ms`` and ``last_boxes`` tell the
@@ -87,6 +91,7 @@ class GdinoSam2Backend(GroundingBackend):
         if not phrases:
             return []
         pixels = image.image
+        self.options.check_image(pixels.shape[1], pixels.shape[0])
         t0 = time.perf_counter()
         found, boxes = self.find_boxes(pixels, phrases)
         t1 = time.perf_counter()
@@ -129,7 +134,12 @@ class GdinoSam2Backend(GroundingBackend):
         return phrases, owners
 
     def find_boxes(self, pixels: np.ndarray, phrases: list[str]) -> tuple[Assignment, np.ndarray]:
-        """Detector pass on one prompt; kept boxes (best first) with their phrase indices."""
+        """Detector pass on one prompt; kept boxes (best first) with their phrase indices.
+
+        No phrase, no prompt: an empty answer without a forward pass."""
+        if not phrases:
+            none = np.zeros(0, dtype=np.int64)
+            return Assignment(none, none, np.zeros(0)), np.zeros((0, 4))
         opt = self.options
         prompt, ranges = build_prompt(phrases)
         out = self.detector(pixels, prompt)

@@ -62,8 +62,27 @@ class GdinoSam2Options(BaseModel):
     )
     max_boxes: int = Field(32, ge=1, description="cap on boxes per frame (segmenter batch)")
     mask_threshold: float = Field(0.0, description="SAM mask logit threshold")
+    min_image_side_px: int = Field(
+        32, ge=1, description="ours: frames with a shorter side are refused (ValueError)"
+    )
+    max_aspect_ratio: float = Field(
+        4.0,
+        ge=1,
+        description="ours: longer/shorter side above this is refused; the detector's resize then "
+        "leaves the short side too few feature cells for its queries (cameras are 4:3 to 16:9)",
+    )
     warmup: bool = Field(True, description="one dummy forward of each model at start")
     warmup_image_hw: tuple[int, int] = Field((480, 640), description="warm-up image (h, w) px")
+
+    def check_image(self, width: int, height: int) -> None:
+        """Refuse, with ``ValueError``, a frame too small or too elongated to ground."""
+        short, long = sorted((width, height))
+        if short < self.min_image_side_px:
+            raise ValueError(
+                f"image {width}x{height}: shorter side under {self.min_image_side_px} px"
+            )
+        if long > self.max_aspect_ratio * short:
+            raise ValueError(f"image {width}x{height}: aspect ratio over {self.max_aspect_ratio:g}")
 
     def model_paths(self) -> tuple[Path, Path]:
         """The detector's and the segmenter's folders; a clear error when one is missing."""

@@ -6,6 +6,7 @@ the model's logits (or mask logits) with hand-made ones; everything else runs th
 """
 
 import asyncio
+import contextlib
 import subprocess
 import sys
 
@@ -62,9 +63,10 @@ def backend(model_dir):
     return GdinoSam2Backend.from_options(model_dir=model_dir, warmup_image_hw=(48, 64))
 
 
-def rgb(seq=0, stamp=0.5) -> RgbImage:
-    pixels = np.random.default_rng(seq).integers(0, 256, (H, W, 3), dtype=np.uint8)
-    k = Intrinsics(fx=60.0, fy=60.0, cx=W / 2, cy=H / 2, width=W, height=H)
+def rgb(seq=0, stamp=0.5, size=(H, W)) -> RgbImage:
+    h, w = size
+    pixels = np.random.default_rng(seq).integers(0, 256, (h, w, 3), dtype=np.uint8)
+    k = Intrinsics(fx=60.0, fy=60.0, cx=w / 2, cy=h / 2, width=w, height=h)
     return RgbImage(
         stamp=stamp, frame_id="cam", seq=seq, intrinsics=k, extrinsic=Transform(), image=pixels
     )
@@ -202,10 +204,11 @@ def test_one_image_encoding_and_one_batched_decode_per_frame(backend, crafted):
     assert model.kwargs[0]["multimask_output"] is False
 
 
-def test_masks_are_full_size_follow_their_box_and_survive_the_codec(backend, crafted):
-    crafted({0: (0, 3.0), 1: (1, 2.0)}, {0: (0.25, 0.5, 0.3, 0.6), 1: (0.7, 0.3, 0.4, 0.4)})
+@contextlib.contextmanager
+def box_masks(backend):
+    """SAM's mask logits set to +10 inside each prompt box and -10 outside, while in use."""
 
-    def box_masks(module, args, kwargs, out):  # logits +10 inside each box, -10 outside
+    def hook(module, args, kwargs, out):
         boxes = kwargs["input_boxes"][0] / backend.segmenter.input_size
         h, w = out.pred_masks.shape[-2:]
         ys, xs = (torch.arange(h) + 0.5) / h, (torch.arange(w) + 0.5) / w
@@ -214,12 +217,26 @@ def test_masks_are_full_size_follow_their_box_and_survive_the_codec(backend, cra
             out.pred_masks[0, i, 0] = torch.where(inside, 10.0, -10.0)
         return out
 
-    h = backend.segmenter.model.register_forward_hook(box_masks, with_kwargs=True)
+    handle = backend.segmenter.model.register_forward_hook(hook, with_kwargs=True)
     try:
-        image = rgb(seq=3)
-        found = backend.detect(image, PROPOSALS)
+        yield
     finally:
-        h.remove()
+        handle.remove()
+
+
+def box_iou_px(mask: np.ndarray, box) -> float:
+    """IoU of a mask with the pixels of a (x0, y0, x1, y1) box."""
+    x0, y0, x1, y1 = box
+    in_box = np.zeros(mask.shape, bool)
+    in_box[round(y0) : round(y1), round(x0) : round(x1)] = True
+    return (mask & in_box).sum() / (mask | in_box).sum()
+
+
+def test_masks_are_full_size_follow_their_box_and_survive_the_codec(backend, crafted):
+    crafted({0: (0, 3.0), 1: (1, 2.0)}, {0: (0.25, 0.5, 0.3, 0.6), 1: (0.7, 0.3, 0.4, 0.4)})
+    image = rgb(seq=3)
+    with box_masks(backend):
+        found = backend.detect(image, PROPOSALS)
     msg = GroundingCore(GroundingConfig()).build(image, None, found)
     back = decode(encode(msg), Detections)
     assert len(back.detections) == 2 and back.image_width == W and back.image_height == H
@@ -227,22 +244,70 @@ def test_masks_are_full_size_follow_their_box_and_survive_the_codec(backend, cra
         mask = d.mask.to_array()
         assert mask.shape == (H, W)
         np.testing.assert_array_equal(mask, d0.mask.to_array())
-        x0, y0, x1, y1 = d.box
-        in_box = np.zeros((H, W), bool)
-        in_box[round(y0) : round(y1), round(x0) : round(x1)] = True
-        assert (mask & in_box).sum() / (mask | in_box).sum() > 0.8
+        assert box_iou_px(mask, d.box) > 0.8
 
 
-def test_no_proposals_means_no_forward_pass(backend):
+def test_several_detections_of_one_phrase_are_separate_instances(backend, crafted):
+    cones = {0: (0.15, 0.5, 0.25, 0.5), 1: (0.5, 0.5, 0.25, 0.5), 2: (0.85, 0.5, 0.25, 0.5)}
+    crafted(
+        {0: (0, 3.0), 1: (0, 2.5), 2: (0, 2.0), 3: (0, 1.5), 4: (1, 1.0)},
+        {**cones, 3: (0.16, 0.5, 0.25, 0.5), 4: (0.15, 0.5, 0.25, 0.5)},
+    )  # query 3: a duplicate of cone 0 (suppressed); query 4: the same box, another phrase
+    image = rgb(seq=5)
+    with box_masks(backend):
+        found = backend.detect(image, PROPOSALS)
+    assert [d.category for d in found] == ["traffic cone"] * 3 + ["curtain"]
+    cones_found = found[:3]
+    assert all((d.action, d.mode, d.extent) == ("EXTEND", "AROUND", "medium") for d in cones_found)
+    xs = [0.5 * (d.box[0] + d.box[2]) / W for d in cones_found]
+    assert xs == pytest.approx([0.15, 0.5, 0.85], abs=1e-4)
+    masks = [d.mask.to_array() for d in cones_found]
+    for i, mask in enumerate(masks):
+        assert box_iou_px(mask, cones_found[i].box) > 0.7  # SAM's low-res logits, upsampled
+        for other in masks[i + 1 :]:
+            assert not (mask & other).any()  # three instances, not one merged object
+    msg = decode(encode(GroundingCore(GroundingConfig()).build(image, None, found)), Detections)
+    assert [d.category for d in msg.detections].count("traffic cone") == 3
+
+
+def test_an_image_of_another_size_gets_masks_of_its_own_size(backend, crafted):
+    crafted({0: (0, 3.0), 1: (2, 2.0)}, {0: (0.5, 0.5, 0.4, 0.4), 1: (0.25, 0.7, 0.4, 0.4)})
+    for h, w in ((90, 160), (100, 40)):  # wider and taller than the warm-up's 64 x 48
+        with box_masks(backend):
+            found = backend.detect(rgb(size=(h, w)), PROPOSALS)
+        assert [d.category for d in found] == ["traffic cone", "floor cable"]
+        assert found[0].box == pytest.approx((0.3 * w, 0.3 * h, 0.7 * w, 0.7 * h), abs=1e-3)
+        for d in found:
+            mask = d.mask.to_array()
+            assert mask.shape == (h, w) and box_iou_px(mask, d.box) > 0.75  # low-res logits
+
+
+def test_an_image_too_small_or_too_elongated_is_refused_before_any_model_runs(backend):
+    calls = [Calls(backend.detector.model), Calls(backend.segmenter.model)]
+    try:
+        for h, w in ((1, 1), (31, 200), (40, 161), (480, 8)):
+            with pytest.raises(ValueError, match=rf"image {w}x{h}: (shorter side|aspect)"):
+                backend.detect(rgb(size=(h, w)), PROPOSALS)
+    finally:
+        for c in calls:
+            c.remove()
+    assert [len(c) for c in calls] == [0, 0]
+
+
+def test_an_empty_prompt_means_no_forward_pass(backend):
     counts = [Calls(backend.detector.model), Calls(backend.segmenter.model)]
+    dots = Proposal(category="x", phrase="..", action="ADD", confidence=0.9)
     try:
         assert backend.detect(rgb(), []) == []
-        dots = Proposal(category="x", phrase="..", action="ADD", confidence=0.9)
         assert backend.detect(rgb(), [dots]) == []  # nothing left of the phrase
+        found, boxes = backend.find_boxes(rgb().image, [])
+        assert len(found) == 0 and boxes.shape == (0, 4)
     finally:
         for c in counts:
             c.remove()
     assert [len(c) for c in counts] == [0, 0]
+    # an empty phrase among others is left out of the prompt
+    assert backend.phrases([dots, *PROPOSALS])[0] == backend.phrases(PROPOSALS)[0]
 
 
 def test_nothing_found_is_an_empty_answer_without_segmentation(backend, crafted):
