@@ -82,9 +82,20 @@ def up(
     workers: Annotated[
         list[str] | None, typer.Option(help="SERVICE=N workers, e.g. grounding=3 (repeat)")
     ] = None,
+    perception: Annotated[
+        str | None,
+        typer.Option(
+            help="scripted, or real: openai VLM + GroundingDINO/SAM 2.1 (default: config)"
+        ),
+    ] = None,
+    model_dir: Annotated[
+        Path | None, typer.Option(help="grounding models: grounding-dino-tiny/, sam2.1-hiera-tiny/")
+    ] = None,
 ) -> None:
     """Start a router and the profile's services, each its own process; Ctrl-C stops them all."""
     from navpatch.launcher import PROFILES, Launcher
+    from navpatch.perception import check, perception_overrides, to_env
+    from navpatch.settings import load_settings
 
     if profile not in PROFILES:
         raise typer.BadParameter(f"unknown profile {profile!r}; known: {', '.join(PROFILES)}")
@@ -96,6 +107,11 @@ def up(
         if not n.isdigit() or int(n) < 1:
             raise typer.BadParameter(f"--workers {item!r}: expected SERVICE=N with N >= 1")
         counts[name] = int(n)
+    try:  # the backends' settings, checked before anything starts
+        overrides = perception_overrides(perception, model_dir)
+        check(load_settings(config, **overrides), names, model_dir is not None)
+    except ValueError as exc:
+        raise typer.BadParameter(str(exc)) from exc
     stop = False
 
     def on_signal(*_):
@@ -116,6 +132,7 @@ def up(
         certs_dir=certs_dir,
         listen=listen or None,
         connect=connect or None,
+        extra_env=to_env(overrides),
     )
     launcher.start()
     try:
@@ -255,19 +272,33 @@ def bench_grounding(
         Path | None,
         typer.Option(help="folder holding grounding-dino-tiny/ and sam2.1-hiera-tiny/"),
     ] = None,
-    device: Annotated[str, typer.Option(help="auto, cpu, cuda or cuda:N")] = "auto",
-    frames: Annotated[int, typer.Option(min=1, help="frames measured")] = 50,
+    random_weights: Annotated[
+        bool, typer.Option(help="the real architectures at random weights (no download)")
+    ] = False,
     tiny: Annotated[bool, typer.Option(help="random tiny models (smoke test, no weights)")] = False,
+    device: Annotated[str, typer.Option(help="auto, cpu, cuda or cuda:N")] = "auto",
+    phrases: Annotated[str, typer.Option(help="phrase counts, comma-separated (1 to 8)")] = "1,4,8",
+    frames: Annotated[int, typer.Option(min=1, help="frames measured per phrase count")] = 50,
     width: Annotated[int, typer.Option(min=32, help="image width, px")] = 640,
     height: Annotated[int, typer.Option(min=32, help="image height, px")] = 480,
+    max_boxes: Annotated[
+        int | None,
+        typer.Option(min=1, help="boxes per frame at most (default: 32; random: phrase count)"),
+    ] = None,
     detector_dtype: Annotated[str, typer.Option(help="float32, float16, bfloat16")] = "float32",
     segmenter_dtype: Annotated[str, typer.Option(help="auto, float32, float16, bfloat16")] = "auto",
 ) -> None:
-    """GroundingDINO + SAM 2.1 per-frame latency (detector, segmenter); writes grounding.json."""
-    from navpatch.bench_grounding import run_grounding_bench
+    """GroundingDINO + SAM 2.1 per-frame latency for 1, 4, 8 phrases; writes grounding.json."""
+    from navpatch.bench_grounding import run_grounding_bench, summary
 
-    if not tiny and model_dir is None:
-        raise typer.BadParameter("give --model-dir DIR (downloaded weights) or --tiny")
+    if sum((model_dir is not None, random_weights, tiny)) != 1:
+        raise typer.BadParameter(
+            "give one of: --model-dir DIR (downloaded weights), --random-weights, --tiny"
+        )
+    try:
+        counts = [int(n) for n in phrases.split(",") if n.strip()]
+    except ValueError:
+        raise typer.BadParameter(f"--phrases {phrases!r}: expected numbers like 1,4,8") from None
     logging.basicConfig(level=logging.WARNING)
     try:
         result = run_grounding_bench(
@@ -275,20 +306,19 @@ def bench_grounding(
             model_dir=model_dir,
             device=device,
             frames=frames,
+            phrase_counts=counts,
             tiny=tiny,
+            random_weights=random_weights,
             width=width,
             height=height,
+            max_boxes=max_boxes,
             detector_dtype=detector_dtype,
             segmenter_dtype=segmenter_dtype,
         )
     except (FileNotFoundError, ValueError) as exc:
         raise typer.BadParameter(str(exc)) from exc
-    lat = result["latency_ms"]
-    console.print(
-        f"{result['device_name']} {result['dtype']}: total {lat['total']['median']:.1f} ms "
-        f"(detector {lat['detector']['median']:.1f}, segmenter {lat['segmenter']['median']:.1f}) "
-        f"median per frame; paper {result['paper_ms']} ms"
-    )
+    for line in summary(result):
+        console.print(line)
     console.print(f"wrote {out / 'grounding.json'}")
 
 

@@ -8,6 +8,9 @@ GroundingDINO finds its special tokens by id, so the vocabulary keeps BERT's: [P
 [CLS] 101, [SEP] 102, [MASK] 103, "." 1012, "?" 1029 (INTEROP); words follow from 1030. SAM 2's
 Hiera must not put a global-attention block first in a stage, hence blocks (1, 1, 2, 1) with the
 global block the second of stage three.
+
+``save_detector`` and ``save_segmenter`` write a folder from any config; ``hf_random`` uses them
+for the real architectures at random weights.
 """
 
 from __future__ import annotations
@@ -46,18 +49,31 @@ WORDS = (
     "wall",
     "person",
     "mat",
+    "yellow",
+    "wet",
+    "glass",
+    "office",
 )
+"""Every word of the benchmark's and the tests' phrases, each one token (as in BERT's)."""
 
 
-def tiny_vocab() -> dict[str, int]:
-    """A BERT-compatible vocabulary: special tokens and the dot at BERT's ids, then ``WORDS``."""
+def bert_vocab(words: tuple[str, ...] = WORDS, size: int | None = None) -> dict[str, int]:
+    """A BERT-compatible vocabulary: special tokens and the dot at BERT's ids, then ``words``,
+    then filler tokens up to ``size`` (None: no filler)."""
     tokens = ["[PAD]", *(f"[unused{i}]" for i in range(1, 100)), "[UNK]", "[CLS]", "[SEP]"]
     tokens.append("[MASK]")
     fixed = {1012: ".", 1029: "?"}
     while len(tokens) < 1030:
         tokens.append(fixed.get(len(tokens), f"[unused{len(tokens)}]"))
-    tokens.extend(WORDS)
+    tokens.extend(dict.fromkeys(w for w in words if w not in tokens))
+    while size is not None and len(tokens) < size:
+        tokens.append(f"[unused{len(tokens)}]")
     return {t: i for i, t in enumerate(tokens)}
+
+
+def tiny_vocab() -> dict[str, int]:
+    """The tiny models' vocabulary: BERT's special ids, then ``WORDS``."""
+    return bert_vocab(WORDS)
 
 
 def write_tiny_models(
@@ -83,15 +99,7 @@ def write_tiny_models(
 
 
 def _write_detector(path: Path, image_size: int) -> None:
-    from transformers import (
-        BertTokenizer,
-        GroundingDinoConfig,
-        GroundingDinoForObjectDetection,
-        GroundingDinoProcessor,
-    )
-    from transformers.models.grounding_dino.image_processing_pil_grounding_dino import (
-        GroundingDinoImageProcessorPil,
-    )
+    from transformers import GroundingDinoConfig
 
     vocab = tiny_vocab()
     config = GroundingDinoConfig(
@@ -123,8 +131,20 @@ def _write_detector(path: Path, image_size: int) -> None:
         num_queries=30,
         max_text_len=48,
     )
+    save_detector(
+        path, config, vocab, {"shortest_edge": image_size, "longest_edge": image_size * 3 // 2}
+    )
+
+
+def save_detector(path: Path, config, vocab: dict[str, int], size: dict[str, int]) -> None:
+    """A GroundingDINO folder as the hub holds it: random weights of ``config``, the processor
+    (PIL image processor resizing to ``size``, a BERT tokenizer over ``vocab``)."""
+    from transformers import BertTokenizer, GroundingDinoForObjectDetection, GroundingDinoProcessor
+    from transformers.models.grounding_dino.image_processing_pil_grounding_dino import (
+        GroundingDinoImageProcessorPil,
+    )
+
     GroundingDinoForObjectDetection(config).eval().save_pretrained(path)
-    size = {"shortest_edge": image_size, "longest_edge": image_size * 3 // 2}
     GroundingDinoProcessor(
         image_processor=GroundingDinoImageProcessorPil(size=size),
         tokenizer=BertTokenizer(vocab=vocab, do_lower_case=True),
@@ -132,7 +152,7 @@ def _write_detector(path: Path, image_size: int) -> None:
 
 
 def _write_segmenter(path: Path, image_size: int) -> None:
-    from transformers import Sam2Config, Sam2Model
+    from transformers import Sam2Config
 
     s = image_size // 4  # Hiera's patch stride 4, then each stage halves
     hiera = {
@@ -161,8 +181,16 @@ def _write_segmenter(path: Path, image_size: int) -> None:
             "iou_head_hidden_dim": 32,
         },
     )
+    save_segmenter(path, config, image_size)
+
+
+def save_segmenter(path: Path, config, image_size: int) -> None:
+    """A SAM 2.1 folder as the hub holds it: random weights of ``config`` and the preprocessor
+    file (the backend reads its mean, std and rescale factor)."""
+    from transformers import Sam2Model
+
     Sam2Model(config).eval().save_pretrained(path)
-    preprocessor = {  # what the hub's folder holds; the backend reads mean, std and rescale
+    preprocessor = {  # what the hub's folder holds
         "image_processor_type": "Sam2ImageProcessorFast",
         "image_mean": [0.485, 0.456, 0.406],
         "image_std": [0.229, 0.224, 0.225],

@@ -1,4 +1,8 @@
-"""``navpatch bench grounding --tiny`` end to end: random tiny models, a few frames, the JSON."""
+"""``navpatch bench grounding --tiny`` end to end: random tiny models, a few frames, the JSON.
+
+``--random-weights`` (the real architectures) is too slow for the CPU here; its configs are checked
+in ``tests/unit/test_grounding_random.py`` and its run belongs to ``deploy/gpu_check.sh``.
+"""
 
 import json
 
@@ -12,21 +16,45 @@ from navpatch.cli import app
 
 
 def test_bench_grounding_tiny_writes_its_json(tmp_path):
-    args = ["bench", "grounding", "--tiny", "--frames", "3", "--width", "160", "--height", "120"]
+    args = ["bench", "grounding", "--tiny", "--frames", "2", "--width", "160", "--height", "120"]
     result = CliRunner().invoke(app, [*args, "--out", str(tmp_path)])
     assert result.exit_code == 0, result.output
     report = json.loads((tmp_path / "grounding.json").read_text())
-    assert report["frames"] == 3 and report["phrases"] == 4
+    assert report["frames"] == 2 and report["phrase_counts"] == [1, 4, 8]
     assert report["image"] == {"width": 160, "height": 120}
     assert report["device"] == "cpu" and report["dtype"]["detector"] == "float32"
-    lat = report["latency_ms"]
-    for part in ("total", "detector", "segmenter"):
-        assert 0 < lat[part]["median"] <= lat[part]["p99"]
-    assert lat["detector"]["median"] + lat["segmenter"]["median"] <= lat["total"]["max"] + 1
+    assert set(report["phrases"]) == {"1", "4", "8"}
+    tokens = []
+    for n, run in report["phrases"].items():
+        assert run["prompt"].count(".") == int(n)
+        for part in ("total_ms", "detector_ms", "segmenter_ms"):
+            assert 0 <= run[part]["median"] <= run[part]["p99"]
+        assert run["total_ms"]["median"] > 0
+        assert run["detector_ms"]["median"] + run["segmenter_ms"]["median"] <= (
+            run["total_ms"]["max"] + 1
+        )
+        assert run["max_boxes"] == int(n)  # random weights: one box per phrase at most
+        assert run["boxes_per_frame"]["max"] <= int(n)
+        tokens.append(run["tokens"])
+    assert tokens == sorted(tokens) and tokens[0] == 6  # [CLS] orange traffic cone . [SEP]
+    assert report["target"] == {"phrases": 4, "total_median_ms": 40.0, "device": "H100"}
     assert report["segmenter_fixed_boxes_ms"]["boxes"] == 4
-    assert report["models"]["tiny"] is True
+    assert report["models"]["weights"] == "tiny"
     assert report["config"]["detector_hub_id"] == "IDEA-Research/grounding-dino-tiny"
     assert {"torch", "transformers"} <= set(report["machine"]["packages"])
+    assert "4 phrases: total" in result.output and "target 40.0 ms" in result.output
+
+
+def test_bench_grounding_phrase_counts_and_box_cap_are_options(tmp_path):
+    args = ["bench", "grounding", "--tiny", "--frames", "1", "--width", "64", "--height", "48"]
+    args += ["--phrases", "2", "--max-boxes", "3", "--out", str(tmp_path)]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    report = json.loads((tmp_path / "grounding.json").read_text())
+    assert list(report["phrases"]) == ["2"] and report["phrases"]["2"]["max_boxes"] == 3
+    for bad in ("0", "9", "one"):
+        result = CliRunner().invoke(app, [*args[:-4], "--phrases", bad, "--out", str(tmp_path)])
+        assert result.exit_code != 0
 
 
 def test_bench_grounding_half_precision_segmenter_is_compared_with_float32(tmp_path):
@@ -40,9 +68,11 @@ def test_bench_grounding_half_precision_segmenter_is_compared_with_float32(tmp_p
     assert 0.0 <= iou["min"] <= iou["mean"] <= 1.0
 
 
-def test_bench_grounding_needs_weights_or_tiny(tmp_path):
+def test_bench_grounding_needs_one_source_of_weights(tmp_path):
     result = CliRunner().invoke(app, ["bench", "grounding", "--out", str(tmp_path)])
     assert result.exit_code != 0
+    both = ["bench", "grounding", "--tiny", "--random-weights", "--out", str(tmp_path)]
+    assert CliRunner().invoke(app, both).exit_code != 0
     missing = ["bench", "grounding", "--model-dir", str(tmp_path), "--out", str(tmp_path)]
     result = CliRunner().invoke(app, missing)
     assert result.exit_code != 0 and "hf download" in result.output
