@@ -62,6 +62,20 @@ ALLOWED_DTYPES = frozenset(
 )
 
 
+def _check_integer_range(arr: np.ndarray, want: np.dtype) -> None:
+    """Refuse values an integer array of ``want`` cannot hold exactly: a cast would silently
+    turn NaN, 3.7 or 300 into some other number (a uint8 costmap cell, a mask bit)."""
+    if arr.dtype.kind == "f":
+        if not np.isfinite(arr).all():
+            raise ValueError(f"array holds NaN or infinite values for {want}")
+        if not (arr == np.trunc(arr)).all():
+            raise ValueError(f"array holds non-integer values for {want}")
+    info = np.iinfo(want)
+    lo, hi = arr.min(), arr.max()
+    if lo < info.min or hi > info.max:
+        raise ValueError(f"array values {lo}..{hi} out of range for {want}")
+
+
 def ndarray(dtype: str, ndim: int | None = None, last: int | None = None, finite: bool = False):
     """Annotated numpy field: coerce to ``dtype``; check ``ndim``, the last axis, finiteness."""
     want = np.dtype(dtype)
@@ -73,6 +87,8 @@ def ndarray(dtype: str, ndim: int | None = None, last: int | None = None, finite
         if arr.dtype != want:
             if arr.dtype.kind not in "biuf":
                 raise ValueError(f"expected a numeric array of {want}, got {arr.dtype}")
+            if want.kind in "iu" and arr.size:
+                _check_integer_range(arr, want)
             arr = arr.astype(want)
         if ndim is not None and arr.ndim != ndim:
             raise ValueError(f"expected a {ndim}-D array, got shape {arr.shape}")

@@ -116,3 +116,23 @@ def test_keys_are_built_from_the_robot_id():
     )
     with pytest.raises(ValueError):
         Keys("bad/robot")
+
+
+@pytest.mark.parametrize(
+    ("values", "why"),
+    [
+        (np.full((3, 4), np.nan, np.float32), "NaN"),  # a cast gives 0 or 255 silently
+        (np.full((3, 4), 3.7), "non-integer"),
+        (np.full((3, 4), 300, np.int32), "out of range"),
+        (np.full((3, 4), -1, np.int16), "out of range"),
+    ],
+)
+def test_costmap_cells_a_uint8_cannot_hold_are_refused(values, why):
+    grid = GridSpec("map", 0.05, 0.0, 0.0, 4, 3)
+    ok = Costmap(stamp=0, frame_id="map", seq=0, grid=grid, data=np.zeros((3, 4), np.uint8))
+    raw = msgpack.unpackb(encode(ok))
+    raw["body"]["data"] = {"__nd__": values.dtype.str, "shape": [3, 4], "data": values.tobytes()}
+    with pytest.raises(MessageError, match=why):
+        decode(msgpack.packb(raw), Costmap)
+    exact = np.full((3, 4), 254.0)  # integral floats in range still convert
+    assert Costmap(stamp=0, frame_id="map", seq=0, grid=grid, data=exact).data.dtype == np.uint8
