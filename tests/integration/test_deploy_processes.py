@@ -14,7 +14,6 @@ import re
 import signal
 import subprocess
 import sys
-import threading
 import time
 
 import pytest
@@ -29,6 +28,7 @@ from deploy_helpers import (
     router_for,
     service_process,
 )
+from testkit import reader
 
 from navpatch.launcher import free_port
 from navpatch.pipeline import Driver
@@ -122,17 +122,6 @@ async def drive(port, secrets, settings, frames):
         return await driver.run(frames, timeout_s=30.0)
     finally:
         await bus.close()
-
-
-def reader(proc) -> queue.Queue:
-    lines: queue.Queue = queue.Queue()
-
-    def pump():
-        for line in proc.stderr:
-            lines.put(line)
-
-    threading.Thread(target=pump, daemon=True).start()
-    return lines
 
 
 def read_until(lines, pattern, timeout_s, seen):

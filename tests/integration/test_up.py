@@ -6,26 +6,14 @@ import re
 import signal
 import subprocess
 import sys
-import threading
 import time
 
 import pytest
+from testkit import reader
 
 from navpatch.launcher import free_port
 
 pytestmark = pytest.mark.integration
-
-
-def reader(proc) -> queue.Queue:
-    """Lines of the process's stderr, read by a thread so that a wait can time out."""
-    lines: queue.Queue = queue.Queue()
-
-    def pump():
-        for line in proc.stderr:
-            lines.put(line)
-
-    threading.Thread(target=pump, daemon=True).start()
-    return lines
 
 
 def read_until(lines: queue.Queue, pattern: str, timeout_s: float, seen: list[str]) -> re.Match:

@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+from testkit import patch_set
 
 from navpatch.services.fusion.config import FusionConfig
 from navpatch.services.fusion.core import FusionCore
@@ -19,31 +20,14 @@ from navpatch.services.patches.node import PatchNode
 from navpatch.services.patches.persist import load_snapshot, save_snapshot
 from navpatch.shared.bus import InprocBus
 from navpatch.shared.codec import decode, encode
-from navpatch.shared.grid import GridSpec, Region
+from navpatch.shared.grid import GridSpec
 from navpatch.shared.keys import Keys
 from navpatch.shared.liveness import PeerTracker
-from navpatch.shared.messages import Costmap, Patch, PatchSet, Pose, RegionMsg
+from navpatch.shared.messages import Costmap, PatchSet, Pose
 from navpatch.shared.schemas import Transform
 
 GRID = GridSpec("map", 0.05, 0.0, 0.0, 40, 40)
 K = Keys("robot0")
-
-
-def patch_set(stamp, *actions, expires_in=20.0) -> PatchSet:
-    patches = [
-        Patch(
-            instance_id=i + 1,
-            category="c",
-            action=a,
-            anchor_xy=(0.5, 0.5),
-            region=RegionMsg.from_region(Region.from_cells(np.array([[10 + i, 10]]), 0.05)),
-            committed_at=0,
-            updated_at=stamp,
-            expires_at=stamp + expires_in,
-        )
-        for i, a in enumerate(actions)
-    ]
-    return PatchSet(stamp=stamp, frame_id="map", seq=0, strategy="navpatch", patches=patches)
 
 
 def schedule(**cfg) -> FusionSchedule:

@@ -2,13 +2,13 @@
 
 import numpy as np
 import pytest
+from testkit import patch_set
 
 from navpatch.services.fusion.config import FusionConfig
 from navpatch.services.fusion.core import FusionCore
 from navpatch.services.fusion.schedule import FusionSchedule
 from navpatch.services.fusion.static_map import StaticMap
-from navpatch.shared.grid import GridSpec, Region
-from navpatch.shared.messages import Patch, PatchSet, RegionMsg
+from navpatch.shared.grid import GridSpec
 from navpatch.shared.service import Rejected
 
 GRID = GridSpec("map", 0.05, 0.0, 0.0, 40, 40)
@@ -17,23 +17,6 @@ GRID = GridSpec("map", 0.05, 0.0, 0.0, 40, 40)
 def schedule(**cfg) -> FusionSchedule:
     core = FusionCore(FusionConfig(**cfg), StaticMap(GRID, np.zeros(GRID.shape, np.uint8)))
     return FusionSchedule(core, lambda t: np.eye(4))
-
-
-def patch_set(stamp, *actions) -> PatchSet:
-    patches = [
-        Patch(
-            instance_id=i + 1,
-            category="c",
-            action=a,
-            anchor_xy=(0.5, 0.5),
-            region=RegionMsg.from_region(Region.from_cells(np.array([[10 + i, 10]]), 0.05)),
-            committed_at=0,
-            updated_at=stamp,
-            expires_at=stamp + 20,
-        )
-        for i, a in enumerate(actions)
-    ]
-    return PatchSet(stamp=stamp, frame_id="map", seq=0, strategy="navpatch", patches=patches)
 
 
 def test_ticks_follow_the_patch_clock_at_5_hz():
