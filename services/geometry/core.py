@@ -39,6 +39,11 @@ from .regions import add_region, extend_region, ground_xy, mean_xy, remove_regio
 from .report import Support, instance_message
 from .sync import FrameSync, SyncedFrame
 
+MAP_LIMIT_M = 1.0e6
+"""m; ground points farther than this from the map origin are dropped (counted as
+``points_beyond_map_limit``): no robot map is that large, and the cell lattice's integer keys
+would overflow on the coordinates a corrupt pose or calibration can produce (ours)."""
+
 
 @dataclass(frozen=True)
 class _Frame:
@@ -96,6 +101,12 @@ def _support(
     else:
         selected = cand_cam[clusters.selected_indices]
     xy = ground_xy(transform_points(selected, frame.T_map_cam))
+    inside = (np.abs(xy) <= MAP_LIMIT_M).all(axis=1)  # also False for NaN
+    if not inside.all():
+        counters["points_beyond_map_limit"] += int(np.count_nonzero(~inside))
+        xy = xy[inside]
+        if len(xy) == 0:
+            return Support(modality, len(cand_cam), n_clu, None, None)
     region = _region(det, modality, xy, frame, cfg, counters)
     return Support(modality, len(cand_cam), n_clu, region, mean_xy(xy))
 

@@ -216,3 +216,16 @@ def test_core_emits_when_the_frame_is_complete():
     assert core.push_lidar(lidar(t=5.6)) == []
     assert core.rejected["no_pose"] == 1
     assert core.flush() == []
+
+
+@pytest.mark.parametrize("action", [Action.ADD, Action.REMOVE, Action.EXTEND])
+def test_a_pose_beyond_any_map_gives_no_region_instead_of_a_crash(action):
+    # a corrupt (finite) pose 1e15 m out: the support is counted, the lattice keys would
+    # overflow, so the points are dropped with a reason and the frame still goes through
+    kw = {"mode": ExtendMode.AROUND, "extent": ExtentLevel.SMALL} if action is Action.EXTEND else {}
+    far = Transform.from_xy_yaw(1e15, 2.0, 0.0)
+    counters = Counter()
+    out = observe(detections(detection(action, **kw)), lidar(), depth(), far, CFG, counters)
+    (obs,) = out.observations
+    assert all(m.region is None for m in obs.modalities) and obs.candidate_region is None
+    assert obs.modalities[0].n_clu == 121 and counters["points_beyond_map_limit"] >= 121
