@@ -113,6 +113,21 @@ def _finite(v) -> float:
 
 FiniteFloat = Annotated[float, BeforeValidator(_finite)]
 
+MAP_LIMIT_M = 1.0e6
+"""m; no robot map is this large. A translation beyond it is refused as corrupt: the cell
+lattices and ray windows downstream would overflow their integer indices on such coordinates."""
+
+
+def _coordinate(v) -> float:
+    v = _finite(v)
+    if abs(v) > MAP_LIMIT_M:
+        raise ValueError(f"must be within {MAP_LIMIT_M:g} m of the origin, got {v:g}")
+    return v
+
+
+Coordinate = Annotated[float, BeforeValidator(_coordinate)]
+"""A finite position in metres, within ``MAP_LIMIT_M`` of its frame's origin."""
+
 
 class Model(BaseModel):
     """Base of every schema part: strict about unknown fields, numpy arrays allowed."""
@@ -154,7 +169,7 @@ class Transform(Model):
     As a pose of frame B in frame A it maps B coordinates to A: ``p_A = R p_B + t``.
     """
 
-    translation: tuple[FiniteFloat, FiniteFloat, FiniteFloat] = (0.0, 0.0, 0.0)
+    translation: tuple[Coordinate, Coordinate, Coordinate] = (0.0, 0.0, 0.0)
     rotation: tuple[FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat] = (0.0, 0.0, 0.0, 1.0)
 
     @field_validator("rotation")

@@ -4,8 +4,12 @@ A node subclasses ``Service``, declares its inputs with ``self.on(key, Schema, h
 outputs with ``self.output(key, reliable=...)``. Every payload is decoded and validated here; a
 payload that fails, or that the stage core refuses with a ``Rejected`` error, is logged with its
 reason, counted under ``rejected`` and ``rejected.<reason>``, and the service keeps running. A
-handler bug is logged with its traceback and counted under ``errors``. Heartbeats publish the
-counters (received, rejected, dropped, processed, published, errors) and processing times.
+handler bug is logged with its traceback and counted under ``errors``. Every received message is
+either processed or rejected, once. A part of an accepted message that the core cannot use (a
+detection with an empty mask, a frame that never got a pose) is ``discard``-ed: logged and counted
+under ``discarded.<reason>`` without making its message a rejection. Heartbeats publish the
+counters (received, rejected, discarded, dropped, processed, published, errors) and processing
+times.
 """
 
 from __future__ import annotations
@@ -166,6 +170,17 @@ class Service:
         self._log_budget[reason] = seen + 1
         if seen < 20 or seen % 1000 == 0:
             log.warning("%s rejected a message (%s): %s", self.name, reason, detail)
+
+    def discard(self, reason: str, detail: str, n: int = 1) -> None:
+        """Count and log ``n`` unusable parts of an accepted message; rate-limited per reason."""
+        self.counters["discarded"] += n
+        self.counters[f"discarded.{reason}"] += n
+        seen = self._log_budget.get(f"discarded.{reason}", 0)
+        self._log_budget[f"discarded.{reason}"] = seen + 1
+        if seen < 20 or seen % 1000 == 0:
+            log.warning(
+                "%s discarded %d part(s) of a message (%s): %s", self.name, n, reason, detail
+            )
 
     def extra_counters(self) -> dict[str, int]:
         """Stage-specific counters (the core's own drops and rejections) for the heartbeat."""

@@ -29,6 +29,7 @@ import cv2
 import numpy as np
 
 from navpatch.shared.grid import GridSpec
+from navpatch.shared.schemas import MAP_LIMIT_M
 
 from .config import FusionConfig
 
@@ -54,12 +55,13 @@ class ObstacleLayer:
         pts = np.asarray(points_map, dtype=np.float64).reshape(-1, 3)
         origin = np.asarray(sensor_origin_xy, dtype=np.float64).reshape(-1)[:2]
         stamp = float(stamp)
-        if not (np.isfinite(origin).all() and np.isfinite(stamp)):
-            raise ValueError("sensor origin and stamp must be finite")
+        # beyond the map limit the cell indices below would overflow int64 (NaN fails too)
+        if not ((np.abs(origin) <= 2 * MAP_LIMIT_M).all() and np.isfinite(stamp)):
+            raise ValueError("sensor origin must lie within the map limit and stamp be finite")
         cfg, grid = self.config, self.grid
         z = pts[:, 2]
         used = (z >= cfg.obstacle_min_height_m) & (z <= cfg.obstacle_max_height_m)
-        used &= np.isfinite(pts[:, 0]) & np.isfinite(pts[:, 1])
+        used &= (np.abs(pts[:, :2]) <= 2 * MAP_LIMIT_M).all(axis=1)
         # positions in cells from the grid's corner, and offsets from the sensor
         res = grid.resolution_m
         x = (pts[used, 0] - grid.origin_x_m) / res

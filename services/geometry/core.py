@@ -29,7 +29,7 @@ from navpatch.shared.messages import (
     ObservationSet,
     Pose,
 )
-from navpatch.shared.schemas import Action, Modality, Transform
+from navpatch.shared.schemas import MAP_LIMIT_M, Action, Modality, Transform
 
 from .cluster import Clusters, euclidean_clusters_many
 from .config import GeometryConfig
@@ -39,10 +39,14 @@ from .regions import add_region, extend_region, ground_xy, mean_xy, remove_regio
 from .report import Support, instance_message
 from .sync import FrameSync, SyncedFrame
 
-MAP_LIMIT_M = 1.0e6
-"""m; ground points farther than this from the map origin are dropped (counted as
-``points_beyond_map_limit``): no robot map is that large, and the cell lattice's integer keys
-would overflow on the coordinates a corrupt pose or calibration can produce (ours)."""
+POINT_RANGE_LIMIT_M = 1.0e4
+"""m; camera-frame candidates farther than this on any axis are dropped (``points_beyond_range``):
+no LiDAR or depth camera sees 10 km, and the clustering's voxel keys would overflow on the
+coordinates a corrupt scan or intrinsics can produce."""
+
+# Ground points farther than MAP_LIMIT_M from the map origin are dropped (counted as
+# ``points_beyond_map_limit``): the cell lattice's integer keys would overflow on them. Poses are
+# bounded by the schema, but far depth or LiDAR returns along a steep ray can still land there.
 
 
 @dataclass(frozen=True)
@@ -111,8 +115,17 @@ def _support(
     return Support(modality, len(cand_cam), n_clu, region, mean_xy(xy))
 
 
+def _within_range(cand: np.ndarray, counters: Counter[str]) -> np.ndarray:
+    """Candidates within ``POINT_RANGE_LIMIT_M`` of the camera on every axis; the rest counted."""
+    near = (np.abs(cand) <= POINT_RANGE_LIMIT_M).all(axis=1)
+    if near.all():
+        return cand
+    counters["points_beyond_range"] += int(np.count_nonzero(~near))
+    return cand[near]
+
+
 def _candidates(
-    mask: np.ndarray, frame: _Frame, cfg: GeometryConfig
+    mask: np.ndarray, frame: _Frame, cfg: GeometryConfig, counters: Counter[str]
 ) -> list[tuple[Modality, np.ndarray]]:
     """(modality, camera-frame candidate points) of one mask, LiDAR first (SPEC: points)."""
     out: list[tuple[Modality, np.ndarray]] = []
@@ -130,7 +143,7 @@ def _candidates(
         if not frame.depth_is_camera:
             cand = transform_points(cand, frame.T_cam_depth)
         out.append((Modality.DEPTH, cand))
-    return out
+    return [(m, _within_range(c, counters)) for m, c in out]
 
 
 def _instance(
@@ -196,7 +209,7 @@ def observe(
         depth_is_camera=T_cam_depth is not None and bool(np.array_equal(T_cam_depth, np.eye(4))),
     )
     masks = [det.mask.to_array() for det in detections.detections]
-    candidates = [_candidates(mask, frame, config) for mask in masks]
+    candidates = [_candidates(mask, frame, config, counters) for mask in masks]
     # every candidate set of the frame is clustered in one pass (see ``linking``)
     clusters = iter(
         euclidean_clusters_many(
@@ -223,8 +236,10 @@ def observe(
 class GeometryCore:
     """Synchronisation plus ``observe``: push messages, get finished ``ObservationSet``s back.
 
-    ``rejected`` counts what was refused or dropped (``stale_stamp_<stream>``, ``no_pose``,
-    ``depth_size_mismatch``, ``extend_without_mode``); ``counts`` counts processed frames
+    ``rejected`` counts pushed messages refused (``stale_stamp_<stream>``); ``discarded`` counts
+    parts of accepted ones that could not be used (``no_pose`` frames, ``depth_size_mismatch``,
+    ``extend_without_mode``, ``points_beyond_range``, ``points_beyond_map_limit``); ``counts``
+    counts processed frames
     (``frames``, ``expired_frames``, ``frames_without_lidar``, ``frames_without_depth``,
     ``instances``, ``admitted``) for the node's heartbeat.
     """
@@ -233,6 +248,7 @@ class GeometryCore:
         self.config = config or GeometryConfig()
         self.sync = FrameSync(self.config)
         self.rejected: Counter[str] = self.sync.rejected
+        self.discarded: Counter[str] = self.sync.discarded
         self.counts: Counter[str] = Counter()
 
     def push_lidar(self, scan: LidarScan) -> list[ObservationSet]:
@@ -269,7 +285,7 @@ class GeometryCore:
         self.counts["frames_without_depth"] += int(
             has_work and cfg.use_depth and frame.depth is None
         )
-        out = observe(frame.detections, frame.lidar, frame.depth, frame.pose, cfg, self.rejected)
+        out = observe(frame.detections, frame.lidar, frame.depth, frame.pose, cfg, self.discarded)
         self.counts["instances"] += len(out.observations)
         self.counts["admitted"] += sum(o.admitted for o in out.observations)
         return out

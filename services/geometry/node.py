@@ -32,24 +32,26 @@ class GeometryNode(Service):
         self._push_detections = self._feed(self.core.push_detections)
 
     def on_detections(self, dets: Detections) -> None:
-        # an empty mask carries no object: counted and logged; the frame's other detections
-        # (and the frame itself, which downstream counts on) still go through
+        # an empty mask carries no object: discarded (counted, logged); the frame's other
+        # detections (and the frame itself, which downstream counts on) still go through
         for i, d in enumerate(dets.detections):
             if not d.mask.bits.any():
-                self.reject("empty_mask", f"frame {dets.image_seq} detection {i} ({d.category})")
+                self.discard("empty_mask", f"frame {dets.image_seq} detection {i} ({d.category})")
         self._push_detections(dets)
 
     def _feed(self, push: Callable[..., list[ObservationSet]]):
         def handler(msg) -> None:
-            before = self.core.rejected.copy()
+            refused_before = self.core.rejected.copy()
+            discarded_before = self.core.discarded.copy()
             for obs in push(msg):
                 self.last_stamp = obs.stamp
                 self.out.put(obs)
-            refused = list((self.core.rejected - before).elements())
-            if refused:  # the core refused this message or a frame it completed
-                for reason in refused[1:]:
-                    self.reject(reason, f"{type(msg).__name__} at stamp {msg.stamp:.3f}")
-                raise Rejected(refused[0], f"{type(msg).__name__} at stamp {msg.stamp:.3f}")
+            what = f"{type(msg).__name__} at stamp {msg.stamp:.3f}"
+            for reason, n in (self.core.discarded - discarded_before).items():
+                self.discard(reason, f"in the frame(s) completed by {what}", n)
+            refused = list(self.core.rejected - refused_before)
+            if refused:  # the sync refused this message itself (one reason per push)
+                raise Rejected(refused[0], what)
 
         return handler
 

@@ -116,7 +116,8 @@ class FrameSync:
         self.poses: StampedBuffer[Transform] = StampedBuffer("pose", config.buffer_s)
         self.newest_detections: float | None = None
         self.pending: list[tuple[float, int, Detections]] = []
-        self.rejected: Counter[str] = Counter()
+        self.rejected: Counter[str] = Counter()  # pushed samples refused (stale stamps)
+        self.discarded: Counter[str] = Counter()  # frames dropped for want of a pose
         self._seq = 0
 
     # input ------------------------------------------------------------------------------------
@@ -228,7 +229,7 @@ class FrameSync:
             self.pending.pop(0)
             pose = self.pose_at(t) if status != "missing" else None
             if pose is None:
-                self.rejected["no_pose"] += 1
+                self.discarded["no_pose"] += 1
                 continue
             out.append(self._take(det, pose, expired=not ready))
         return out
@@ -239,7 +240,7 @@ class FrameSync:
         for t, _, det in self.pending:
             pose = self.pose_at(t)
             if pose is None:
-                self.rejected["no_pose"] += 1
+                self.discarded["no_pose"] += 1
                 continue
             out.append(self._take(det, pose, expired=True))
         self.pending.clear()

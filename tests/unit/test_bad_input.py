@@ -154,11 +154,12 @@ def test_geometry(synthetic, captured):
             await h.put(K.lidar, f.lidar)
             await h.put(K.depth, f.depth)
             await h.bad(K.lidar, frames[0].lidar)  # far older than the buffer: stale
-            h.sent_bad += 1  # the empty mask is refused, the frame goes on
-            await h.put(K.detections, empty)
+            await h.put(K.detections, empty)  # the empty detection is discarded, the frame goes on
             assert_generic(h)
             assert h.rejected["invalid"] == 3 + 2 + 1 + 1 + 1  # generic, NaN/inf, depth, pose, mask
-            assert h.rejected["empty_mask"] == 1
+            c = h.node.counters
+            assert c["discarded.empty_mask"] == 1 and c["discarded"] == 1
+            assert c["received"] == c["processed"] + c["rejected"]
             assert h.rejected["stale_stamp_lidar"] == 1
             (obs,) = [decode(p, ObservationSet) for p in h.out[K.observations]]
             assert obs.image_seq == det.image_seq

@@ -7,7 +7,7 @@ import pytest
 from navpatch.shared.codec import MessageError, decode, encode
 from navpatch.shared.grid import GridSpec
 from navpatch.shared.keys import Keys
-from navpatch.shared.messages import Costmap, LidarScan, Mask
+from navpatch.shared.messages import Costmap, LidarScan, Mask, Pose
 from navpatch.shared.schemas import Transform
 
 
@@ -89,6 +89,16 @@ def test_transform_matrix_round_trip():
     t = Transform.from_xy_yaw(1.0, -2.0, 0.7, z=0.3)
     np.testing.assert_allclose(Transform.from_matrix(t.matrix()).matrix(), t.matrix(), atol=1e-12)
     assert t.yaw == pytest.approx(0.7)
+
+
+def test_a_translation_beyond_the_map_limit_is_refused():
+    """A corrupt pose (here 1e300 m) is refused at the schema: downstream cell indices would
+    overflow int64 on it. 1e6 m itself is still a position."""
+    pose = Pose(stamp=1.0, frame_id="map", pose=Transform(translation=(1.0e6, -1.0e6, 0.0)))
+    raw = msgpack.unpackb(encode(pose))
+    raw["body"]["pose"]["translation"][1] = 1e300
+    with pytest.raises(MessageError, match="within 1e\\+06 m"):
+        decode(msgpack.packb(raw), Pose)
 
 
 def test_keys_are_built_from_the_robot_id():

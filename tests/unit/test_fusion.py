@@ -146,6 +146,16 @@ def lethal_cells(costs):
     return sorted(map(tuple, np.argwhere(costs == 254).tolist()))
 
 
+def test_points_and_origins_beyond_the_map_limit():
+    """A return 1e300 m away is dropped, not cast to a garbage cell (the scan's other point still
+    marks); a sensor origin that far is refused with a ValueError instead of an OverflowError."""
+    layer = ob_layer()
+    layer.update(np.array([[1e300, 1e300, 0.5], cell_point(10, 5)]), SENSOR, 1.0)
+    assert lethal_cells(layer.costs(1.0)) == [(10, 5)]
+    with pytest.raises(ValueError, match="map limit"):
+        layer.update(np.array([cell_point(10, 5)]), np.array([1e300, 0.0]), 2.0)
+
+
 def test_marking_then_clearing_along_the_ray():
     layer = ob_layer()
     layer.update(np.array([cell_point(10, 5), cell_point(3, 3)]), SENSOR, stamp=0.0)

@@ -27,7 +27,15 @@ from navpatch.shared.messages import (
     ObservationSet,
     Pose,
 )
-from navpatch.shared.schemas import Action, ExtendMode, ExtentLevel, Intrinsics, Modality, Transform
+from navpatch.shared.schemas import (
+    MAP_LIMIT_M,
+    Action,
+    ExtendMode,
+    ExtentLevel,
+    Intrinsics,
+    Modality,
+    Transform,
+)
 
 K = Intrinsics(fx=40.0, fy=40.0, cx=32.0, cy=24.0, width=64, height=48)
 CFG = GeometryConfig()
@@ -195,6 +203,17 @@ def test_no_detections_and_skipped_inputs():
     assert [m.modality for m in obs.modalities] == [Modality.LIDAR] and not obs.admitted
 
 
+def test_returns_beyond_any_sensor_range_are_dropped_and_counted():
+    # two returns straight ahead through the box's mask, 100 km and 3e38 m out (a corrupt scan):
+    # dropped before clustering, whose voxel keys would overflow; the box is found as before
+    far = np.vstack([_box_points(), [[1.0e5, 0.0, 0.0], [3.0e38, 0.0, 0.0]]])
+    counters: Counter[str] = Counter()
+    (obs,) = observe(detections(detection()), lidar(far), None, ROBOT, CFG, counters).observations
+    assert counters == {"points_beyond_range": 2}
+    assert obs.admitted and obs.modalities[0].n_cand == 124
+    assert obs.modalities[0].q == pytest.approx(Q_LIDAR)
+
+
 def test_observation_set_survives_the_codec():
     out = observe(detections(detection(), detection(Action.REMOVE)), lidar(), depth(), ROBOT, CFG)
     back = decode(encode(out), ObservationSet)
@@ -214,16 +233,17 @@ def test_core_emits_when_the_frame_is_complete():
     # a frame that never gets a pose is dropped once it expires, and counted
     assert core.push_detections(detections(detection(), t=5.0)) == []
     assert core.push_lidar(lidar(t=5.6)) == []
-    assert core.rejected["no_pose"] == 1
+    assert core.discarded["no_pose"] == 1
     assert core.flush() == []
 
 
 @pytest.mark.parametrize("action", [Action.ADD, Action.REMOVE, Action.EXTEND])
 def test_a_pose_beyond_any_map_gives_no_region_instead_of_a_crash(action):
-    # a corrupt (finite) pose 1e15 m out: the support is counted, the lattice keys would
-    # overflow, so the points are dropped with a reason and the frame still goes through
+    # a pose at the schema's limit, looking outwards: the support is counted, but its ground
+    # points lie beyond the map limit, so they are dropped with a reason and the frame still
+    # goes through (the lattice keys would overflow much further out)
     kw = {"mode": ExtendMode.AROUND, "extent": ExtentLevel.SMALL} if action is Action.EXTEND else {}
-    far = Transform.from_xy_yaw(1e15, 2.0, 0.0)
+    far = Transform.from_xy_yaw(MAP_LIMIT_M, 2.0, 0.0)
     counters = Counter()
     out = observe(detections(detection(action, **kw)), lidar(), depth(), far, CFG, counters)
     (obs,) = out.observations

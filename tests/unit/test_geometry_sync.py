@@ -160,7 +160,7 @@ def test_expired_without_pose_is_dropped_and_counted():
     push(s, dets(1.0))
     assert push(s, lidar(1.0)) == [] and push(s, depth(1.0)) == []
     assert push(s, lidar(1.6)) == []  # expired, but no pose: dropped
-    assert s.rejected["no_pose"] == 1 and not s.pending
+    assert s.discarded["no_pose"] == 1 and not s.pending
 
 
 def test_missing_pose_is_dropped_at_once():
@@ -168,7 +168,7 @@ def test_missing_pose_is_dropped_at_once():
     push(s, pose(0.0))
     push(s, dets(1.0, n=0))
     assert push(s, pose(2.0)) == []  # gap 2 s > 0.1 s and no pose within 50 ms of 1.0
-    assert s.rejected["no_pose"] == 1 and not s.pending
+    assert s.discarded["no_pose"] == 1 and not s.pending
 
 
 def test_empty_detections_need_only_the_pose():
