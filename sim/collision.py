@@ -159,31 +159,70 @@ def _bound(shape: Shape) -> tuple[float, float, float]:
     return float(c[0]), float(c[1]), float(np.sqrt(((v - c) ** 2).sum(axis=1).max()))
 
 
-def _nearest_hits(fp: np.ndarray, shapes: Shapes | None, tol_m: float) -> tuple[list[Any], float]:
+def _box(shape: Shape) -> tuple[float, float, float, float]:
+    """The axis-aligned box (x_min, y_min, x_max, y_max) of ``shape``."""
+    if isinstance(shape, Disc):
+        r = shape.radius
+        return shape.x - r, shape.y - r, shape.x + r, shape.y + r
+    v = np.asarray(shape, dtype=np.float64).reshape(-1, 2)
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
+
+class ShapeSet:
+    """Shapes (a mapping from ids, or a sequence) with their enclosing circles and boxes, built
+    once: ``check`` then bounds the distance to every shape of a static world in a few vector
+    operations. The gap between boxes bounds a long wall tightly, where its circle does not."""
+
+    def __init__(self, shapes: Shapes | None = None):
+        self.items = _items(shapes)
+        n = len(self.items)
+        self.circles = np.array([_bound(s) for _, s in self.items], dtype=np.float64).reshape(n, 3)
+        self.boxes = np.array([_box(s) for _, s in self.items], dtype=np.float64).reshape(n, 4)
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def lower_bounds(self, fp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(circle bounds, best bounds) on the distance from the polygon ``fp`` to each shape."""
+        fx, fy, fr = _bound(fp)
+        x0, y0, x1, y1 = _box(fp)
+        c, b = self.circles, self.boxes
+        circle = np.hypot(c[:, 0] - fx, c[:, 1] - fy) - c[:, 2] - fr
+        gx = np.maximum(0.0, np.maximum(b[:, 0] - x1, x0 - b[:, 2]))
+        gy = np.maximum(0.0, np.maximum(b[:, 1] - y1, y0 - b[:, 3]))
+        return circle, np.maximum(circle, np.hypot(gx, gy))
+
+
+def _nearest_hits(
+    fp: np.ndarray, shapes: ShapeSet | Shapes | None, tol_m: float, nearest: bool = True
+) -> tuple[list[Any], float]:
     """(ids of the shapes within ``tol_m`` of ``fp``, the smallest distance), exactly.
 
     Shapes go in order of their enclosing circles' gap to the footprint's, a lower bound on
     the true distance; the search stops once that bound exceeds both the tolerance and the
-    nearest distance found, so far shapes never reach the exact polygon test.
+    nearest distance found, and a shape whose box gap already does is skipped, so far shapes
+    never reach the exact polygon test. With ``nearest`` False only the hits are exact (the
+    distance returned is inf unless a hit makes it 0), and every shape beyond ``tol_m`` is
+    skipped.
     """
-    items = _items(shapes)
-    if not items:
+    index = shapes if isinstance(shapes, ShapeSet) else ShapeSet(shapes)
+    if not len(index):
         return [], math.inf
-    fx, fy, fr = _bound(fp)
-    bounds = []
-    for key, shape in items:
-        x, y, r = _bound(shape)
-        bounds.append((math.hypot(x - fx, y - fy) - r - fr, key, shape))
-    bounds.sort(key=lambda b: b[0])
-    found, nearest = [], math.inf
-    for lower, key, shape in bounds:
-        if lower > tol_m and lower >= nearest:
+    circle, lower = index.lower_bounds(fp)
+    found, best = [], math.inf
+    for i in np.argsort(circle, kind="stable").tolist():
+        if circle[i] > tol_m and circle[i] >= best:
             break
+        if lower[i] > tol_m and (not nearest or lower[i] >= best):
+            continue
+        key, shape = index.items[i]
         d = shape_distance(fp, shape)
-        nearest = min(nearest, d)
         if d <= tol_m:
             found.append(key)
-    return found, nearest
+        if nearest or d <= tol_m:
+            best = min(best, d)
+    return found, best
 
 
 def _items(shapes: Shapes | None) -> list[tuple[Any, Shape]]:
@@ -196,25 +235,27 @@ def _items(shapes: Shapes | None) -> list[tuple[Any, Shape]]:
 
 def check(
     footprint: np.ndarray,
-    hard_polygons: Shapes | None = None,
-    keepout_shapes: Shapes | None = None,
-    passable_polygons: Shapes | None = None,
+    hard_polygons: ShapeSet | Shapes | None = None,
+    keepout_shapes: ShapeSet | Shapes | None = None,
+    passable_polygons: ShapeSet | Shapes | None = None,
     tol_m: float = CONTACT_TOLERANCE_M,
+    clearance: bool = True,
 ) -> dict[str, Any]:
     """What the footprint touches, per SPEC's collision rule.
 
     ``hard_polygons``: hard obstacles and ADD objects; ``keepout_shapes``: the ground-truth
     keep-out zones of EXTEND objects; ``passable_polygons``: objects the robot may and, on a
     curtain route, must pass through. Each is a mapping from an object id to its shape, or a
-    sequence (ids are then the indices). Returns ``collision`` (a hard hit or a keep-out
-    violation), ``hard_collision`` and ``hard_hits``, ``keepout_violation`` and
-    ``keepout_hits``, ``passable_overlaps`` (ids), and ``min_hard_clearance_m`` (inf when there
-    is no hard obstacle).
+    sequence (ids are then the indices), or a ``ShapeSet`` of either built once for many
+    checks. Returns ``collision`` (a hard hit or a keep-out violation), ``hard_collision`` and
+    ``hard_hits``, ``keepout_violation`` and ``keepout_hits``, ``passable_overlaps`` (ids), and
+    ``min_hard_clearance_m`` (inf when there is no hard obstacle; None unless ``clearance``,
+    which costs an exact test of the nearest obstacle on every check).
     """
     fp = as_polygon(footprint)
-    hard, clearance = _nearest_hits(fp, hard_polygons, tol_m)
-    keepout, _ = _nearest_hits(fp, keepout_shapes, tol_m)
-    passable, _ = _nearest_hits(fp, passable_polygons, tol_m)
+    hard, gap = _nearest_hits(fp, hard_polygons, tol_m, nearest=clearance)
+    keepout, _ = _nearest_hits(fp, keepout_shapes, tol_m, nearest=False)
+    passable, _ = _nearest_hits(fp, passable_polygons, tol_m, nearest=False)
     return {
         "collision": bool(hard or keepout),
         "hard_collision": bool(hard),
@@ -222,5 +263,5 @@ def check(
         "keepout_violation": bool(keepout),
         "keepout_hits": keepout,
         "passable_overlaps": passable,
-        "min_hard_clearance_m": clearance,
+        "min_hard_clearance_m": gap if clearance else None,
     }

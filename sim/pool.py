@@ -104,7 +104,8 @@ def run_task(task: TrialTask, wall_limit_s: float | None = None) -> Result:
     try:
         with tempfile.TemporaryDirectory(prefix="navpatch-trial-") as tmp:
             same = {k: getattr(task, k) for k in ("configuration", "seed", "timeout_s")}
-            spec = TrialSpec(layout=task.source, error_overrides=dict(task.overrides), **same)
+            overrides = dict(task.overrides)
+            spec = TrialSpec(task.source, error_overrides=overrides, shade_rgb=False, **same)
             result = run_trial(spec, Path(tmp))
         out |= {"record": record_to_dict(result.record), "sim_time_s": result.sim_time_s}
     except (Exception, WallLimitExceeded) as exc:  # a trial's crash is data, not the end

@@ -41,7 +41,10 @@ PHI = (math.sqrt(5.0) - 1.0) / 2.0
 
 @dataclass(eq=False)
 class SimCamera:
-    """A level RGB-D camera (D435-like: 87 x 58 degrees, 424 x 240, about 6 Hz)."""
+    """A level RGB-D camera (D435-like: 87 x 58 degrees, 424 x 240, about 6 Hz).
+
+    The scene is static, so a frame taken from the pose of the previous one reuses its ray hits
+    (a robot holding still); the depth noise is drawn afresh for every frame."""
 
     world: SimWorld
     width: int = 424
@@ -56,6 +59,10 @@ class SimCamera:
     rate_hz: float = 6.0
     frame_id: str = "camera_color_optical_frame"
     _seq: int = field(default=0, init=False, repr=False)
+    shade: bool = True
+    """False: RGB in flat geom colours, unlit (for runs whose detector reads the ray-hit ids,
+    not the pixels: about 6 ms a frame less)."""
+    _last_cast: tuple | None = field(default=None, init=False, repr=False)
 
     @cached_property
     def intrinsics(self) -> Intrinsics:
@@ -83,8 +90,13 @@ class SimCamera:
         """RGB, noisy depth and the instance image (H, W) int32 (object index + 1, 0 for floor,
         walls, plain obstacles and misses) seen from the base pose ``robot_pose`` in the map."""
         cam = robot_pose.matrix() @ self.extrinsic.matrix()
-        dirs = rotate(self.rays, cam[:3, :3])
-        hits = self.world.cast(cam[:3, 3], dirs, with_normals=True, cutoff_m=100.0)
+        cached = self._last_cast
+        if cached is not None and np.array_equal(cached[0], cam):
+            _, dirs, hits, rgb = cached  # the scene is static: the same pose sees the same hits
+        else:
+            dirs = rotate(self.rays, cam[:3, :3])
+            hits = self.world.cast(cam[:3, 3], dirs, with_normals=self.shade, cutoff_m=100.0)
+            rgb = None
         z = hits.dist
         valid = hits.hit & (z >= self.min_depth_m) & (z <= self.max_depth_m)
         noisy = z + rng.normal(0.0, 1.0, z.shape) * (
@@ -93,7 +105,9 @@ class SimCamera:
         valid &= rng.random(z.shape) >= self.invalid_fraction
         shape = (self.height, self.width)
         depth = np.where(valid, noisy, 0.0).astype(np.float32).reshape(shape)
-        rgb = self._shade(hits, dirs).reshape(*shape, 3)
+        if rgb is None:
+            rgb = (self._shade(hits, dirs) if self.shade else self._flat(hits)).reshape(*shape, 3)
+        self._last_cast = (cam, dirs, hits, rgb)
         instances = (hits.object_index + 1).astype(np.int32).reshape(shape)
         if seq is None:
             seq, self._seq = self._seq, self._seq + 1
@@ -104,6 +118,14 @@ class SimCamera:
             instances,
         )
 
+    def _palette(self) -> np.ndarray:
+        """Geom colours, then the colour of a miss (geom -1 indexes the last row)."""
+        return np.vstack([self.world.geom_rgb, np.asarray(MISS_RGB, np.float32)])
+
+    def _flat(self, hits) -> np.ndarray:
+        """Each pixel in its geom's colour, without light."""
+        return np.rint(self._palette()).astype(np.uint8)[hits.geom_id]
+
     def _shade(self, hits, dirs: np.ndarray) -> np.ndarray:
         """Geom colour x (ambient + headlight Lambert + overhead Lambert) / (1 + 0.03 range)."""
         norm = self.ray_norms
@@ -111,8 +133,7 @@ class SimCamera:
         overhead = np.clip(hits.normal[:, 2], 0.0, 1.0)
         rng_m = np.where(hits.hit, hits.dist * norm, 0.0)
         light = (0.30 + 0.55 * cos_head + 0.15 * overhead) / (1.0 + 0.03 * rng_m)
-        palette = np.vstack([self.world.geom_rgb, np.asarray(MISS_RGB, np.float32)])
-        colour = palette[hits.geom_id]  # geom -1 (a miss) takes the last row
+        colour = self._palette()[hits.geom_id]  # geom -1 (a miss) takes the last row
         light[~hits.hit] = 1.0
         return np.clip(colour * light[:, None], 0, 255).astype(np.uint8)
 

@@ -40,7 +40,7 @@ from navpatch.shared.keys import Keys
 from navpatch.shared.schemas import Transform
 
 from . import perception  # noqa: F401 - registers the "sim" backends
-from .collision import check
+from .collision import ShapeSet, check
 from .follower import NavigationController, NavStatus
 from .layout import load_layout
 from .metrics import GroundTruthObject, TrialRecord
@@ -88,7 +88,7 @@ class ClosedLoop:
         # trial's values win over the environment
         zenoh = transport == "zenoh"
         self.settings = load_settings(self.config_path) if zenoh else load_settings(**config)
-        self.camera = SimCamera(self.world)
+        self.camera = SimCamera(self.world, shade=spec.shade_rgb)
         self.lidar = SimLidar(self.world)
         self.localizer = SimLocalizer()
         self.rng = np.random.default_rng(spec.seed)
@@ -150,6 +150,8 @@ class ClosedLoop:
         nav = NavigationController()
         nav.set_goal(self.layout.goal.xy)
         must_pass = {f"object/{o.name}/" for o in self.layout.objects if o.must_pass}
+        w = self.world
+        shape_sets = [ShapeSet(s) for s in (w.hard_obstacles, w.keepout_shapes, w.passable)]
         passed: set[str] = set()
         seen: set[int] = set()
         stage_ms: dict[str, list[float]] = defaultdict(list)
@@ -171,7 +173,7 @@ class ClosedLoop:
                 tc = time.perf_counter()
                 rgb, depth, inst = self.camera.capture(true_pose, t, self.rng, seq=seq)
                 stage_ms["sim_camera"].append((time.perf_counter() - tc) * 1e3)
-                seen |= {int(i) - 1 for i in np.unique(inst) if i > 0}
+                seen |= {int(i) - 1 for i in np.flatnonzero(np.bincount(inst.reshape(-1))) if i}
                 pipe.truth.put(
                     frame_truth(self.world, seq, t, inst, depth.depth_m, np.array([x, y]), yaw)
                 )
@@ -220,12 +222,7 @@ class ClosedLoop:
             # move, then check the footprint
             robot.step(v, w, spec.control_dt_s)
             path.append(robot.pose)
-            hit = check(
-                robot.footprint(),
-                self.world.hard_obstacles,
-                self.world.keepout_shapes,
-                self.world.passable,
-            )
+            hit = check(robot.footprint(), *shape_sets, clearance=False)
             passed |= {
                 key for key in hit["passable_overlaps"] for m in must_pass if str(key).startswith(m)
             }

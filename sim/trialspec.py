@@ -43,6 +43,9 @@ class TrialSpec:
     evidence window). Every configuration holds alike (ours; the paper does not say)."""
     error_overrides: dict[str, Any] | None = None
     """dotted overrides of the error-model file for this trial (the calibration's grid)."""
+    shade_rgb: bool = True
+    """False: the camera's RGB is unlit flat colours (``SimCamera.shade``); the benchmark pool
+    turns shading off, its simulated perception reads ray-hit ids and never the pixels."""
     give_up_s: float = 40.0
     """s of sim time with no path at all after which the trial ends as a timeout: a blocking
     patch's 20 s lifetime plus four VLM periods to see the scene again, while the robot spins

@@ -86,7 +86,10 @@ class FrameTruth:
         ids = [o.instance_id for o in self.objects]
         if len(ids) != len(set(ids)):
             raise ValueError("object indices must be unique")
-        unknown = set(np.unique(inst).tolist()) - {0, *ids}
+        flat = self.instance.reshape(-1)
+        negative = flat[flat < 0]
+        present = np.flatnonzero(np.bincount(flat[flat >= 0])) if flat.size else []
+        unknown = {*np.unique(negative).tolist(), *present.tolist()} - {0, *ids}
         if unknown:
             raise ValueError(f"instance ids {sorted(unknown)} have no object")
 

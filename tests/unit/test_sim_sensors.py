@@ -205,11 +205,36 @@ def test_depth_noise_grows_with_the_square_of_distance(world):
 
 
 def test_seeded_capture_repeats(world):
-    cam = SimCamera(world)
-    a = cam.capture(ROBOT, 2.0, np.random.default_rng(9), seq=4)
-    b = cam.capture(ROBOT, 2.0, np.random.default_rng(9), seq=4)
+    a = SimCamera(world).capture(ROBOT, 2.0, np.random.default_rng(9), seq=4)
+    b = SimCamera(world).capture(ROBOT, 2.0, np.random.default_rng(9), seq=4)
     assert np.array_equal(a[1].depth_m, b[1].depth_m) and np.array_equal(a[0].image, b[0].image)
+    cam = SimCamera(world)
     assert a[0].seq == 4 and cam.capture(ROBOT, 2.0, np.random.default_rng(1))[0].seq == 0
+
+
+def test_a_frame_from_the_same_pose_reuses_the_hits_with_fresh_noise(world):
+    # a camera holding still: the second frame is what a fresh camera would give for the
+    # same random stream (the reuse is exact), and its depth noise is not the first frame's
+    rng, fresh_rng = np.random.default_rng(5), np.random.default_rng(5)
+    cam, fresh = SimCamera(world), SimCamera(world)
+    first = cam.capture(ROBOT, 1.0, rng)
+    fresh.capture(ROBOT, 1.0, fresh_rng)
+    again = cam.capture(ROBOT, 1.2, rng)
+    other = SimCamera(world).capture(ROBOT, 1.2, fresh_rng)
+    assert np.array_equal(again[0].image, other[0].image)
+    assert np.array_equal(again[1].depth_m, other[1].depth_m)
+    assert np.array_equal(again[2], other[2])
+    assert not np.array_equal(again[1].depth_m, first[1].depth_m)
+    moved = Transform.from_xy_yaw(4.8, 5.0, 0.1)
+    assert not np.array_equal(cam.capture(moved, 1.4, rng)[2], again[2])  # a new pose is cast
+
+
+def test_unlit_rgb_is_the_flat_geom_colour(world, frame):
+    _, lit, _, instances = frame
+    flat, _, same = SimCamera(world, shade=False).capture(ROBOT, 1.0, np.random.default_rng(3))
+    assert np.array_equal(same, instances)
+    assert (flat.image[instances == CABLE + 1] == 20).all()  # the cable's (20, 20, 20), unlit
+    assert flat.image.shape == lit.image.shape and flat.image.dtype == np.uint8
 
 
 def test_localizer_noise():
