@@ -14,7 +14,6 @@ import os
 from pathlib import Path
 from typing import Any, ClassVar
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
 
@@ -24,6 +23,7 @@ from navpatch.services.geometry.config import GeometryConfig
 from navpatch.services.grounding.config import GroundingConfig
 from navpatch.services.patches.config import PatchConfig
 from navpatch.services.vlm.config import VlmConfig
+from navpatch.shared import yamlio
 from navpatch.shared.zenoh_bus import ZenohSettings
 
 log = logging.getLogger(__name__)
@@ -77,7 +77,7 @@ def load_settings(path: str | Path | None = None, **overrides: Any) -> NavPatchS
     data: dict[str, Any] = {}
     if path:
         text = Path(path).read_text()
-        data = yaml.safe_load(text) or {}
+        data = yamlio.safe_load(text) or {}
         if not isinstance(data, dict):
             raise ValueError(f"{path}: a configuration file must hold a mapping")
     NavPatchSettings._yaml_data = data

@@ -22,9 +22,9 @@ from typing import Any, Literal
 
 import cv2
 import numpy as np
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from navpatch.shared import yamlio
 from navpatch.shared.schemas import Action, ExtendMode, ExtentLevel
 
 DEFAULT_PATH = Path(__file__).with_name("error_models.yaml")
@@ -216,7 +216,7 @@ def load_error_models(
 ) -> ErrorModels:
     """Read and validate the error-model file (this module's YAML by default)."""
     source = Path(path) if path is not None else DEFAULT_PATH
-    data = yaml.safe_load(source.read_text())
+    data = yamlio.safe_load(source.read_text())
     params = ErrorModels.model_validate(data)
     return params.with_values(overrides) if overrides else params
 

@@ -21,9 +21,9 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from navpatch.shared import yamlio
 from navpatch.shared.schemas import Action, ExtendMode, ExtentLevel
 
 from .collision import Disc, points_in_polygon, polygons_intersect
@@ -276,7 +276,7 @@ def load_layout(source: str | Path) -> Layout:
         if key not in shipped:
             raise ValueError(f"no layout file {source!r}; shipped layouts: {sorted(shipped)}")
         path = shipped[key]
-    return Layout.model_validate(yaml.safe_load(path.read_text()))
+    return Layout.model_validate(yamlio.safe_load(path.read_text()))
 
 
 def shipped_layouts() -> dict[str, Path]:

@@ -42,9 +42,10 @@ from navpatch.shared.messages import (
     PatchSet,
     ProposalSet,
 )
+from navpatch.shared.schemas import PatchEventKind
 from navpatch.shared.zenoh_bus import ZenohBus
 
-from .truth import TruthStore, register_truth, unregister_truth
+from .truth import TruthStore, register_truth, shared_state, unregister_truth
 from .truth_link import ROLES, TruthPublisher, ready_key, truth_key
 
 if TYPE_CHECKING:
@@ -72,11 +73,13 @@ class Tap:
         self.patch_sets: deque[PatchSet] = deque(maxlen=16)
         self.costmaps: deque[Costmap] = deque(maxlen=16)
         self.vlm_ms: list[float] = []
+        self.detection_to_commit_ms: list[float] = []  # SPEC's runtime, per committing frame
+        self._detected_at: dict[float, float] = {}  # detection stamp -> perf_counter on arrival
         self.detected: Detections | None = None  # the newest frame with detections
         self.beats: dict[str, Heartbeat] = {}
         self.changed = asyncio.Event()
         sinks = {
-            keys.patch_events: (PatchEvent, self.events.append),
+            keys.patch_events: (PatchEvent, self._event),
             keys.patch_set: (PatchSet, self.patch_sets.append),
             keys.costmap: (Costmap, self.costmaps.append),
             keys.proposals: (ProposalSet, self._proposals),
@@ -99,6 +102,18 @@ class Tap:
     def _detections(self, dets: Detections) -> None:
         if dets.detections:
             self.detected = dets
+            self._detected_at[dets.stamp] = time.perf_counter()
+            while len(self._detected_at) > 64:  # frames that never committed
+                del self._detected_at[next(iter(self._detected_at))]
+
+    def _event(self, event: PatchEvent) -> None:
+        """Keep the event; the first COMMIT or REPLACE of a frame ends its detection-to-commit
+        time (both clocks are this process's: over Zenoh it includes the two hops)."""
+        self.events.append(event)
+        if event.kind in (PatchEventKind.COMMIT, PatchEventKind.REPLACE):
+            t0 = self._detected_at.pop(event.stamp, None)
+            if t0 is not None:
+                self.detection_to_commit_ms.append((time.perf_counter() - t0) * 1e3)
 
     def patch_set(self, image_seq: int, stamp: float | None = None) -> PatchSet | None:
         """The newest PatchSet of frame ``image_seq`` (-1: clock-only, at ``stamp``)."""
@@ -150,6 +165,12 @@ class InprocPipeline:
 
     def service_ms(self) -> dict[str, float]:
         return {n.name: float(np.median(n.timings_ms)) for n in self.nodes if n.timings_ms}
+
+    def model_ms(self) -> dict[str, list[float]]:
+        """The simulated models' drawn latencies: grounding's, from the backends' shared state
+        (the VLM's is in every ProposalSet, ``Tap.vlm_ms``)."""
+        drawn = shared_state(self.truth).grounding_latency_s
+        return {"grounding": [v * 1e3 for _, v in sorted(drawn.items())]}
 
     async def stop(self) -> None:
         try:
@@ -240,6 +261,10 @@ class ZenohPipeline:
 
     def service_ms(self) -> dict[str, float]:
         return {s: b.processing_ms_median for s, b in sorted(self.tap.beats.items())}
+
+    def model_ms(self) -> dict[str, list[float]]:
+        """None here: the simulated grounding draws its latencies in its own process."""
+        return {}
 
     async def stop(self) -> None:
         try:

@@ -238,6 +238,8 @@ class ClosedLoop:
             curtain_ok = all(any(str(p).startswith(m) for p in passed) for m in must_pass)
         stage_ms["plan"] = list(nav.plan_ms)
         stage_ms["vlm"] = list(tap.vlm_ms)
+        stage_ms["detection_to_commit"] = list(tap.detection_to_commit_ms)
+        stage_ms |= pipe.model_ms()
         return {
             "reached": reached,
             "collided": collided,

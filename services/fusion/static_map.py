@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 import yaml
 
+from navpatch.shared import yamlio
 from navpatch.shared.grid import GridSpec
 
 from .config import FusionConfig
@@ -77,7 +78,7 @@ def read_map_yaml(path_yaml: str | Path) -> MapMetadata:
     """Parse a map_server YAML; ValueError names the missing or malformed key."""
     path_yaml = Path(path_yaml).expanduser()
     try:
-        doc = yaml.safe_load(path_yaml.read_text())
+        doc = yamlio.safe_load(path_yaml.read_text())
     except OSError as e:
         raise ValueError(f"cannot read map YAML {path_yaml}: {e}") from e
     except yaml.YAMLError as e:
