@@ -14,6 +14,8 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from navpatch.sim import BENCH_TIMEOUT_S
+
 bench_app = typer.Typer()
 sim_app = typer.Typer(no_args_is_help=True, help="The closed-loop MuJoCo simulation.")
 console = Console(stderr=True, soft_wrap=True)
@@ -61,7 +63,9 @@ def bench_ablation(
     configs: Annotated[
         str | None, typer.Option(help="comma-separated configurations (default: all five)")
     ] = None,
-    timeout_s: Annotated[float, typer.Option(help="per-trial timeout, sim seconds")] = 120.0,
+    timeout_s: Annotated[
+        float, typer.Option(help="per-trial timeout, sim seconds")
+    ] = BENCH_TIMEOUT_S,
     wall_limit_s: Annotated[
         float | None, typer.Option(help="per-trial wall-clock limit, seconds (default: none)")
     ] = None,
@@ -101,7 +105,9 @@ def bench_calibrate(
     layouts: Annotated[
         str | None, typer.Option(help="comma-separated layout names (default: all)")
     ] = None,
-    timeout_s: Annotated[float, typer.Option(help="per-trial timeout, sim seconds")] = 90.0,
+    timeout_s: Annotated[
+        float, typer.Option(help="per-trial timeout, sim seconds")
+    ] = BENCH_TIMEOUT_S,
     workers: Annotated[int | None, typer.Option(help="worker processes (default: CPUs)")] = None,
     write: Annotated[
         bool, typer.Option(help="write the chosen point into sim/error_models.yaml")

@@ -25,6 +25,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from . import BENCH_TIMEOUT_S
 from .error_models import ErrorModels, load_error_models, trial_seed
 from .layout import load_layout, shipped_layouts
 from .pool import (  # noqa: F401 - re-exported: the ablation's public names
@@ -42,7 +43,7 @@ from .pool import (  # noqa: F401 - re-exported: the ablation's public names
 from .report import layout_key, write_report
 from .trial import CONFIGURATIONS, TrialSpec
 
-DEFAULT_TIMEOUT_S = TrialSpec.timeout_s  # sim seconds, the trial runner's default
+DEFAULT_TIMEOUT_S = BENCH_TIMEOUT_S  # sim seconds
 
 
 def resolve_layouts(

@@ -29,13 +29,14 @@ from typing import Any
 
 import yaml
 
+from . import BENCH_TIMEOUT_S
 from .ablation import TrialTask, progress_bar, resolve_layouts, result_record, run_pool
 from .error_models import DEFAULT_PATH, ErrorModels, load_error_models, trial_seed
 from .metrics import Counts, pool, trial_counts
 
 DEFAULT_TRIALS = 2
 """Trials per layout and grid point (10 per point over the five layouts)."""
-DEFAULT_TIMEOUT_S = 90.0
+DEFAULT_TIMEOUT_S = BENCH_TIMEOUT_S  # sim seconds
 
 
 def grid_points(params: ErrorModels) -> list[dict[str, float]]:
