@@ -1,0 +1,96 @@
+"""The pipeline's benchmarks: ``navpatch bench latency`` and ``bench grounding``.
+
+They live apart from ``navpatch.cli`` (which registers them) so that the service commands stay
+small; the benchmark modules are imported inside the commands, on demand.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+
+bench_app = typer.Typer()
+console = Console(stderr=True, soft_wrap=True)
+
+
+def register(bench: typer.Typer, out_console: Console) -> None:
+    """Add these commands to ``bench``."""
+    global console
+    console = out_console
+    for info in bench_app.registered_commands:
+        bench.registered_commands.append(info)
+
+
+@bench_app.command("latency")
+def bench_latency(
+    out: Annotated[Path, typer.Option("--out", help="output folder")],
+    trials: Annotated[int, typer.Option(help="commits measured per transport")] = 200,
+) -> None:
+    """Detection-to-commit latency (Zenoh and in-process), stage compute, fusion time."""
+    from navpatch.bench import run_latency_bench
+
+    logging.basicConfig(level=logging.WARNING)
+    result = run_latency_bench(out, trials=trials)
+    console.print_json(json.dumps(result))
+
+
+@bench_app.command("grounding")
+def bench_grounding(
+    out: Annotated[Path, typer.Option("--out", help="output folder")],
+    model_dir: Annotated[
+        Path | None,
+        typer.Option(help="folder holding grounding-dino-tiny/ and sam2.1-hiera-tiny/"),
+    ] = None,
+    random_weights: Annotated[
+        bool, typer.Option(help="the real architectures at random weights (no download)")
+    ] = False,
+    tiny: Annotated[bool, typer.Option(help="random tiny models (smoke test, no weights)")] = False,
+    device: Annotated[str, typer.Option(help="auto, cpu, cuda or cuda:N")] = "auto",
+    phrases: Annotated[str, typer.Option(help="phrase counts, comma-separated (1 to 8)")] = "1,4,8",
+    frames: Annotated[int, typer.Option(min=1, help="frames measured per phrase count")] = 50,
+    width: Annotated[int, typer.Option(min=32, help="image width, px")] = 640,
+    height: Annotated[int, typer.Option(min=32, help="image height, px")] = 480,
+    max_boxes: Annotated[
+        int | None,
+        typer.Option(min=1, help="boxes per frame at most (default: 32; random: phrase count)"),
+    ] = None,
+    detector_dtype: Annotated[str, typer.Option(help="float32, float16, bfloat16")] = "float32",
+    segmenter_dtype: Annotated[str, typer.Option(help="auto, float32, float16, bfloat16")] = "auto",
+) -> None:
+    """GroundingDINO + SAM 2.1 per-frame latency for 1, 4, 8 phrases; writes grounding.json."""
+    from navpatch.bench_grounding import run_grounding_bench, summary
+
+    if sum((model_dir is not None, random_weights, tiny)) != 1:
+        raise typer.BadParameter(
+            "give one of: --model-dir DIR (downloaded weights), --random-weights, --tiny"
+        )
+    try:
+        counts = [int(n) for n in phrases.split(",") if n.strip()]
+    except ValueError:
+        raise typer.BadParameter(f"--phrases {phrases!r}: expected numbers like 1,4,8") from None
+    logging.basicConfig(level=logging.WARNING)
+    try:
+        result = run_grounding_bench(
+            out,
+            model_dir=model_dir,
+            device=device,
+            frames=frames,
+            phrase_counts=counts,
+            tiny=tiny,
+            random_weights=random_weights,
+            width=width,
+            height=height,
+            max_boxes=max_boxes,
+            detector_dtype=detector_dtype,
+            segmenter_dtype=segmenter_dtype,
+        )
+    except (FileNotFoundError, ValueError) as exc:
+        raise typer.BadParameter(str(exc)) from exc
+    for line in summary(result):
+        console.print(line)
+    console.print(f"wrote {out / 'grounding.json'}")
