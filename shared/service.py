@@ -164,23 +164,23 @@ class Service:
 
     def reject(self, reason: str, detail: str) -> None:
         """Count and log a rejected message; the log is rate-limited per reason."""
-        self.counters["rejected"] += 1
-        self.counters[f"rejected.{reason}"] += 1
-        seen = self._log_budget.get(reason, 0)
-        self._log_budget[reason] = seen + 1
-        if seen < 20 or seen % 1000 == 0:
-            log.warning("%s rejected a message (%s): %s", self.name, reason, detail)
+        self._count("rejected", reason, 1, "%s rejected a message (%s): %s", detail)
 
     def discard(self, reason: str, detail: str, n: int = 1) -> None:
         """Count and log ``n`` unusable parts of an accepted message; rate-limited per reason."""
-        self.counters["discarded"] += n
-        self.counters[f"discarded.{reason}"] += n
-        seen = self._log_budget.get(f"discarded.{reason}", 0)
-        self._log_budget[f"discarded.{reason}"] = seen + 1
+        what = f"%s discarded {n} part(s) of a message (%s): %s"
+        self._count("discarded", reason, n, what, detail)
+
+    def _count(self, kind: str, reason: str, n: int, fmt: str, detail: str) -> None:
+        """``kind`` and ``kind.reason`` up by ``n``; the first 20 of a reason logged, then one
+        in a thousand."""
+        key = f"{kind}.{reason}"
+        self.counters[kind] += n
+        self.counters[key] += n
+        seen = self._log_budget.get(key, 0)
+        self._log_budget[key] = seen + 1
         if seen < 20 or seen % 1000 == 0:
-            log.warning(
-                "%s discarded %d part(s) of a message (%s): %s", self.name, n, reason, detail
-            )
+            log.warning(fmt, self.name, reason, detail)
 
     def extra_counters(self) -> dict[str, int]:
         """Stage-specific counters (the core's own drops and rejections) for the heartbeat."""

@@ -118,13 +118,18 @@ class SimCamera:
             instances,
         )
 
+    @cached_property
     def _palette(self) -> np.ndarray:
         """Geom colours, then the colour of a miss (geom -1 indexes the last row)."""
         return np.vstack([self.world.geom_rgb, np.asarray(MISS_RGB, np.float32)])
 
+    @cached_property
+    def _flat_palette(self) -> np.ndarray:
+        return np.rint(self._palette).astype(np.uint8)
+
     def _flat(self, hits) -> np.ndarray:
         """Each pixel in its geom's colour, without light."""
-        return np.rint(self._palette()).astype(np.uint8)[hits.geom_id]
+        return self._flat_palette[hits.geom_id]
 
     def _shade(self, hits, dirs: np.ndarray) -> np.ndarray:
         """Geom colour x (ambient + headlight Lambert + overhead Lambert) / (1 + 0.03 range)."""
@@ -133,7 +138,7 @@ class SimCamera:
         overhead = np.clip(hits.normal[:, 2], 0.0, 1.0)
         rng_m = np.where(hits.hit, hits.dist * norm, 0.0)
         light = (0.30 + 0.55 * cos_head + 0.15 * overhead) / (1.0 + 0.03 * rng_m)
-        colour = self._palette()[hits.geom_id]  # geom -1 (a miss) takes the last row
+        colour = self._palette[hits.geom_id]  # geom -1 (a miss) takes the last row
         light[~hits.hit] = 1.0
         return np.clip(colour * light[:, None], 0, 255).astype(np.uint8)
 
