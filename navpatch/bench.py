@@ -88,6 +88,7 @@ async def _measure(bus: Bus, keys: Keys, frame, trials: int, settle) -> list[flo
     det_pub = bus.publisher(keys.detections, reliable=True)
     commits: list[tuple[float, float]] = []  # (event stamp, receive time)
     done: dict[int, asyncio.Event] = {}
+    expected: dict[int, int] = {}  # COMMITs a frame's PatchSet shows (committed at its stamp)
 
     def on_event(key: str, payload: bytes) -> None:
         ev = decode(payload, PatchEvent)
@@ -97,6 +98,7 @@ async def _measure(bus: Bus, keys: Keys, frame, trials: int, settle) -> list[flo
     def on_set(key: str, payload: bytes) -> None:
         ps = decode(payload, PatchSet)
         if ps.image_seq in done:
+            expected[ps.image_seq] = sum(abs(p.committed_at - ps.stamp) < 1e-6 for p in ps.patches)
             done[ps.image_seq].set()
 
     bus.subscribe(keys.patch_events, on_event, capacity=10_000)
@@ -123,6 +125,8 @@ async def _measure(bus: Bus, keys: Keys, frame, trials: int, settle) -> list[flo
             if isinstance(bus, InprocBus):
                 await bus.drain()
             await asyncio.wait_for(done[seq].wait(), 10)
+            # over Zenoh the events and the set travel on different keys: the set can come first
+            await asyncio.wait_for(_arrived(commits, stamp, expected[seq]), 10)
             seq += 1
             hits = [t - t0 for s, t in commits if abs(s - stamp) < 1e-6]
             samples += hits
@@ -130,6 +134,12 @@ async def _measure(bus: Bus, keys: Keys, frame, trials: int, settle) -> list[flo
             if committed >= 4:
                 break
     return [s * 1e3 for s in samples]
+
+
+async def _arrived(commits: list[tuple[float, float]], stamp: float, n: int) -> None:
+    """Until ``n`` COMMIT events stamped ``stamp`` have been received."""
+    while sum(abs(s - stamp) < 1e-6 for s, _ in commits) < n:
+        await asyncio.sleep(0.001)
 
 
 def _stats(ms: list[float]) -> dict[str, float]:
