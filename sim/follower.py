@@ -18,7 +18,6 @@ path crosses a lethal cell. Time is the sim time passed to ``update``; nothing r
 
 from __future__ import annotations
 
-import itertools
 import math
 from enum import StrEnum
 
@@ -26,9 +25,12 @@ import numpy as np
 
 from navpatch.shared.messages import Costmap
 
+from .guard import FootprintGuard
 from .navconfig import NavConfig
 from .planner import GlobalPlanner
 from .robot import wrap_angle
+
+__all__ = ["FootprintGuard", "NavStatus", "NavigationController", "PurePursuit"]
 
 
 class NavStatus(StrEnum):
@@ -127,71 +129,6 @@ class PurePursuit:
         return (v, w)
 
 
-class FootprintGuard:
-    """Keeps a command from driving the footprint into an obstacle cell of the costmap.
-
-    The global path is planned for a disc of the robot's half width, so in a tight spot the
-    0.74 m long footprint can still clip a door jamb while the follower cuts in. Like the
-    footprint checks of TEB and DWB, the guard predicts the motion under a command (from the
-    current velocity, within the acceleration limits) over ``guard_horizon_s`` and counts the
-    footprint's perimeter points that fall on obstacle cells; a command is safe when no
-    predicted pose touches more of them than the robot touches now (so a robot that a new
-    patch already overlaps can still move out). It tries the command, then the same turn rate
-    at half and a quarter of the speed (a tighter arc that aligns the robot first), then
-    turning in place either way, then stopping.
-    """
-
-    def __init__(self, config: NavConfig) -> None:
-        self.config = config
-        pad = config.guard_margin_m
-        hl, hw = 0.5 * config.footprint_length_m + pad, 0.5 * config.footprint_width_m + pad
-        corners = np.array([[hl, -hw], [hl, hw], [-hl, hw], [-hl, -hw], [hl, -hw]])
-        points = []
-        for a, b in itertools.pairwise(corners):
-            n = max(1, math.ceil(np.linalg.norm(b - a) / 0.04))
-            points.append(a + (b - a) * np.arange(n)[:, None] / n)
-        self.perimeter = np.concatenate(points)  # (P, 2) in the robot frame, <= 4 cm apart
-
-    def touches(self, pose, velocity, command, obstacle: np.ndarray, grid) -> np.ndarray:
-        """Obstacle-cell perimeter points at t = 0 and at each predicted pose, the base moving
-        from its ``velocity`` (v, omega) toward ``command`` within its acceleration limits."""
-        cfg, horizon = self.config, self.config.guard_horizon_s
-        (x, y, yaw), (v0, w0), (v1, w1) = pose, velocity, command
-        reach = max(abs(v0), abs(v1)) * horizon / 0.04
-        n = min(48, max(1, math.ceil(max(reach, max(abs(w0), abs(w1)) * horizon / 0.1))))
-        t = np.linspace(0.0, horizon, n + 1)
-        v = v0 + np.clip(v1 - v0, -cfg.max_accel_mps2 * t, cfg.max_accel_mps2 * t)
-        w = w0 + np.clip(
-            w1 - w0, -cfg.max_angular_accel_radps2 * t, cfg.max_angular_accel_radps2 * t
-        )
-        dt = horizon / n
-        yaw_t = yaw + np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * dt)])
-        heading = 0.5 * (yaw_t[1:] + yaw_t[:-1])
-        step = 0.5 * (v[1:] + v[:-1]) * dt
-        xs = x + np.concatenate([[0.0], np.cumsum(step * np.cos(heading))])
-        ys = y + np.concatenate([[0.0], np.cumsum(step * np.sin(heading))])
-        c, s = np.cos(yaw_t)[:, None], np.sin(yaw_t)[:, None]
-        px, py = self.perimeter[:, 0], self.perimeter[:, 1]
-        wx, wy = xs[:, None] + c * px - s * py, ys[:, None] + s * px + c * py
-        rows, cols = grid.world_to_cell(np.stack([wx.ravel(), wy.ravel()], axis=1))
-        inside = (rows >= 0) & (rows < grid.height) & (cols >= 0) & (cols < grid.width)
-        hit = np.zeros(rows.shape, bool)
-        hit[inside] = obstacle[rows[inside], cols[inside]]
-        return hit.reshape(n + 1, -1).sum(axis=1)
-
-    def filter(self, pose, velocity, command, obstacle: np.ndarray, grid) -> tuple[float, float]:
-        """The first safe one of the command and its fallbacks; (0, 0) when none is."""
-        v, w = command
-        if self.config.guard_horizon_s <= 0 or (v == 0.0 and w == 0.0):
-            return (v, w)
-        w_turn = math.copysign(self.config.max_angular_speed_radps, w if w != 0.0 else 1.0)
-        for candidate in [(v, w), (0.5 * v, w), (0.25 * v, w), (0.0, w_turn), (0.0, -w_turn)]:
-            counts = self.touches(pose, velocity, candidate, obstacle, grid)
-            if counts[1:].max() <= counts[0]:
-                return candidate
-        return (0.0, 0.0)
-
-
 class NavigationController:
     """Global planning plus path following toward one goal, fed with costmaps and poses."""
 
@@ -215,6 +152,8 @@ class NavigationController:
         self._dirty = False
         self._last_command = (0.0, 0.0)
         self._no_path_since: float | None = None
+        self._turned, self._last_yaw = 0.0, None
+        self.recovery_phase: str | None = None  # wait, spin, face_goal, hold; None on a path
 
     @property
     def path(self) -> np.ndarray | None:
@@ -261,20 +200,42 @@ class NavigationController:
             self._replan(t, x, y)
         if self.follower.path is None:
             return self._recovery(t, x, y, yaw, velocity)
-        self._no_path_since = None
+        self._no_path_since, self.recovery_phase = None, None
         command = self.follower.command(x, y, yaw)
         tm = self.planner.traversal(self._costmap)
         return self.guard.filter((x, y, yaw), velocity, command, tm.obstacle, tm.grid)
 
     def _recovery(self, t, x, y, yaw, velocity) -> tuple[float, float]:
-        """No path: stand, then spin in place once ``recovery_delay_s`` has passed."""
+        """No path: one bounded recovery per no-path episode (ours, after Nav2's spin).
+
+        Stand for ``recovery_delay_s``, then turn in place at ``recovery_spin_radps`` until the
+        measured yaw has turned ``recovery_max_turn_rad`` (one full turn: the camera sees the
+        scene around it again, so stale corrections get refreshed), then turn the shorter way
+        to face the goal and hold there. Replanning goes on meanwhile (``_should_plan``); a path
+        found ends the episode, and the next episode may turn again. Every command passes the
+        footprint guard, so a turn refused next to a wall does not count as turned.
+        """
+        cfg = self.config
         if self._no_path_since is None:
-            self._no_path_since = t
-        spin = self.config.recovery_spin_radps
-        if spin <= 0 or t - self._no_path_since < self.config.recovery_delay_s:
+            self._no_path_since, self._turned, self._last_yaw = t, 0.0, yaw
+        spin = cfg.recovery_spin_radps
+        if self._last_yaw is not None:
+            self._turned += wrap_angle(yaw - self._last_yaw) * math.copysign(1.0, spin or 1.0)
+        self._last_yaw = yaw
+        if spin <= 0 or t - self._no_path_since < cfg.recovery_delay_s:
+            self.recovery_phase = "wait"
             return (0.0, 0.0)
+        if self._turned < cfg.recovery_max_turn_rad - 1e-9:
+            self.recovery_phase, command = "spin", (0.0, spin)
+        else:
+            alpha = wrap_angle(math.atan2(self.goal[1] - y, self.goal[0] - x) - yaw)
+            if abs(alpha) <= cfg.recovery_face_tolerance_rad:
+                self.recovery_phase = "hold"
+                return (0.0, 0.0)
+            w = max(-abs(spin), min(abs(spin), cfg.turn_gain_per_s * alpha))
+            self.recovery_phase, command = "face_goal", (0.0, w)
         tm = self.planner.traversal(self._costmap)
-        return self.guard.filter((x, y, yaw), velocity, (0.0, spin), tm.obstacle, tm.grid)
+        return self.guard.filter((x, y, yaw), velocity, command, tm.obstacle, tm.grid)
 
     def _should_plan(self, t: float) -> bool:
         since = t - self._last_plan_t

@@ -184,6 +184,20 @@ class NavConfig(BaseModel):
             "and stale map corrections get refreshed; 0 stands still (ours)."
         ),
     )
+    recovery_max_turn_rad: float = Field(
+        2 * math.pi,
+        ge=0,
+        description=(
+            "rad the robot turns in place per no-path episode (one full turn), after which it "
+            "faces the goal direction and holds there, replanning; a path found ends the "
+            "episode (ours: Nav2's spin recovery also turns a bounded angle, not for ever)."
+        ),
+    )
+    recovery_face_tolerance_rad: float = Field(
+        0.05,
+        gt=0,
+        description="rad; after its turn the robot holds once it faces the goal this well (ours).",
+    )
 
     @model_validator(mode="after")
     def _consistent(self) -> NavConfig:

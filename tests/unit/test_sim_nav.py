@@ -347,3 +347,60 @@ def test_spin_recovery_after_the_delay_and_not_next_to_a_wall():
     assert tight.update(0.0, 2.5, 2.40 - 0.25 - 0.02, 0.0, blocked) == (0.0, 0.0)
     assert tight.status is NavStatus.NO_PATH
     assert tight.update(0.05, 2.5, 1.0, 0.0, blocked) == (0.0, 0.5)  # in the open it spins
+
+
+def run_recovery(nav, robot, cm, t0, t1):
+    """Drive ``robot`` with ``nav`` on ``cm`` from t0 to t1; (times, unwrapped yaw, commands)."""
+    ts, yaws, commands, unwrapped, last = [], [], [], 0.0, robot.state.yaw
+    t, nav.phases = t0, []
+    while t < t1 - 1e-9:
+        v, w = nav.update(t, *robot.pose, cm, (robot.state.v, robot.state.omega))
+        nav.phases.append(nav.recovery_phase)
+        robot.step(v, w, DT)
+        unwrapped += math.remainder(robot.state.yaw - last, 2 * math.pi)
+        last = robot.state.yaw
+        ts.append(t)
+        yaws.append(unwrapped)
+        commands.append((v, w))
+        t += DT
+    return np.array(ts), np.array(yaws), commands
+
+
+def test_recovery_turns_one_full_turn_then_faces_the_goal_and_holds():
+    # no path (the wall has no gap); goal straight ahead in +y, so the goal direction is yaw
+    # pi/2 and the robot starts at yaw 0. Expected by hand: stand 1 s (recovery_delay_s), turn
+    # ccw at 0.5 rad/s until the measured yaw has turned 2 pi (about 12.6 s, to t ~ 13.6 s),
+    # then turn the shorter way (ccw, pi/2 more) to face +y and hold: in all 2.5 pi = 7.85 rad,
+    # never more (plus the braking of a 3 rad/s^2 base, about 0.04 rad), never turning back
+    nav, robot = NavigationController(), Robot(2.5, 1.0, 0.0)
+    nav.set_goal((2.5, 4.0))
+    blocked = costmap(wall_map([]))
+    ts, yaw, commands = run_recovery(nav, robot, blocked, 0.0, 30.0)
+    assert all(c == (0.0, 0.0) for c, t in zip(commands, ts, strict=True) if t < 1.0)
+    spins = [c for c, t in zip(commands, ts, strict=True) if 1.0 <= t < 13.0]
+    assert all(c == (0.0, 0.5) for c in spins)  # the full turn at the spin rate
+    first_face = nav.phases.index("face_goal")  # the step whose yaw had turned 2 pi
+    assert set(nav.phases[:first_face]) == {"wait", "spin"}
+    assert yaw[first_face - 1] == pytest.approx(2 * math.pi, abs=0.03)  # one step is 0.025
+    assert 13.5 < ts[first_face] < 13.8  # 1 s + 2 pi / 0.5 + about 0.1 s of acceleration
+    assert yaw.max() <= 2.5 * math.pi + 0.06 and np.all(np.diff(yaw) >= -1e-9)
+    assert yaw[-1] == pytest.approx(2.5 * math.pi, abs=0.06)  # faces the goal direction
+    assert all(c == (0.0, 0.0) for c, t in zip(commands, ts, strict=True) if t > 20.0)
+    assert nav.status is NavStatus.NO_PATH and nav.recovery_phase == "hold"
+    # a path ends the episode; a new episode turns again from 0
+    nav.update(30.0, *robot.pose, costmap(wall_map([(40, 60)]), seq=1))
+    assert nav.status is NavStatus.FOLLOWING and nav.recovery_phase is None
+    ts, yaw, commands = run_recovery(nav, robot, costmap(wall_map([]), seq=2), 30.05, 33.0)
+    assert nav.status is NavStatus.NO_PATH and nav.recovery_phase == "spin"
+    assert commands[-1] == (0.0, 0.5) and yaw[-1] - yaw[0] > 0.5  # turning again
+
+
+def test_recovery_without_a_full_turn_does_not_count_a_refused_spin():
+    # alongside the wall, 2 cm off it: the guard refuses every turn, so nothing counts as
+    # turned and the robot never starts facing the goal (the phase stays "spin")
+    nav = NavigationController(NavConfig(recovery_delay_s=0.0))
+    nav.set_goal((2.5, 4.0))
+    robot = Robot(2.5, 2.40 - 0.25 - 0.02, 0.0)
+    _, yaw, commands = run_recovery(nav, robot, costmap(wall_map([])), 0.0, 3.0)
+    assert all(c == (0.0, 0.0) for c in commands) and abs(yaw[-1]) < 1e-9
+    assert nav.recovery_phase == "spin"
