@@ -1,10 +1,10 @@
-"""The error-model parameters of the simulated perception, their loader, and their formulas.
+"""The error-model parameters of the simulated perception and their loader.
 
 Every number lives in ``error_models.yaml`` beside this module, each with its reason; this module
-only validates that file (``ErrorModels``), applies dotted overrides for the calibration grid
-(``with_values``), derives the random generators, and holds the small formulas the backends draw
-from (latency, recall, false-positive rate, mask bleed, false regions), so each can be
-unit-tested on its own.
+only validates that file (``ErrorModels``: VLM, grounding, camera physics, the calibration
+protocol), applies dotted overrides for the calibration grid (``with_values``) and derives the
+random generators. The formulas the backends draw from are in ``error_formulas``, the camera's
+physical errors in ``camera_errors``.
 
 Randomness: one ``numpy.random.Generator`` per backend, seeded from (trial seed, backend stream
 name), so the VLM's and the detector's draws are independent of each other and a trial is
@@ -14,13 +14,11 @@ layout and trial index in every configuration, so configurations are compared on
 
 from __future__ import annotations
 
-import math
 import zlib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
 
-import cv2
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -94,11 +92,12 @@ class FalsePositives(_Section):
     distance_per_m: float = Field(ge=0)
     staleness_per_rad: float = Field(ge=0)
     max_per_frame: int = Field(ge=0)
-    on_object_probability: float = Field(ge=0, le=1)
     blob_min_px: float = Field(gt=0)
     blob_max_px: float = Field(gt=0)
     near_offset_min: float = Field(ge=0)
     near_offset_max: float = Field(ge=0)
+    near_lateral_max_deg: float = Field(ge=0, le=90)
+    near_depth_tolerance_m: float = Field(ge=0)
     near_area_min: float = Field(gt=0)
     near_area_max: float = Field(gt=0)
     blob_aspect_max: float = Field(ge=1)
@@ -113,6 +112,15 @@ class FalsePositives(_Section):
             if getattr(self, lo) > getattr(self, hi):
                 raise ValueError(f"{lo} must not exceed {hi}")
         return self
+
+
+class Confusion(_Section):
+    """Phrase confusion: a (phrase, object) pair is confusable in a trial with
+    ``pair_probability``; a confusable pair fires with ``max_per_frame`` x the share of recall
+    the phrase's own target lacks (see ``confusion_rate``)."""
+
+    pair_probability: float = Field(ge=0, le=1)
+    max_per_frame: float = Field(ge=0, le=1)
 
 
 class Bleed(_Section):
@@ -141,9 +149,44 @@ class GroundingErrors(_Section):
     recall: Recall
     min_mask_px: float = Field(ge=1)
     false_positives: FalsePositives
+    confusion: Confusion
     bleed: Bleed
     border_cut: BorderCut
     score: Score
+
+
+class DepthPhysics(_Section):
+    """Stereo depth errors (D4xx): RMS z^2 subpixel / (focal baseline), invalid pixels."""
+
+    subpixel_px: float = Field(ge=0)
+    baseline_m: float = Field(gt=0)
+    focal_px: float = Field(gt=0)
+    invalid_fraction: float = Field(ge=0, le=1)
+    edge_jump_m: float = Field(gt=0)
+    edge_invalid_probability: float = Field(ge=0, le=1)
+    dark_luminance: float = Field(ge=0, le=255)
+    dark_invalid_probability: float = Field(ge=0, le=1)
+
+    @property
+    def noise_k(self) -> float:
+        """k of the RMS error k z^2 (1/m)."""
+        return self.subpixel_px / (self.focal_px * self.baseline_m)
+
+
+class ExtrinsicError(_Section):
+    rotation_sigma_deg: float = Field(ge=0)
+    translation_sigma_m: float = Field(ge=0)
+
+
+class TimeOffset(_Section):
+    bias_sigma_ms: float = Field(ge=0)
+    jitter_sigma_ms: float = Field(ge=0)
+
+
+class CameraErrors(_Section):
+    depth: DepthPhysics
+    extrinsic: ExtrinsicError
+    time_offset: TimeOffset
 
 
 class Calibration(_Section):
@@ -171,13 +214,14 @@ class Calibration(_Section):
 
 
 class ErrorModels(_Section):
-    """The whole file: seeds, VLM errors, grounding errors, calibration protocol."""
+    """The whole file: seeds, VLM errors, grounding errors, camera physics, calibration."""
 
-    version: Literal[1]
+    version: Literal[2]
     reference_image_px: int = Field(gt=0)
     seeds: Seeds
     vlm: VlmErrors
     grounding: GroundingErrors
+    camera: CameraErrors
     calibration: Calibration
 
     @model_validator(mode="after")
@@ -233,58 +277,3 @@ def trial_seed(params: ErrorModels, layout: str, index: int, calibration: bool =
     disjoint between calibration and evaluation runs."""
     base = params.seeds.calibration_base if calibration else params.seeds.evaluation_base
     return base + 1000 * (zlib.crc32(layout.encode()) % 997) + index
-
-
-def draw_latency(rng: np.random.Generator, latency: Latency) -> float:
-    """One lognormal latency draw, seconds (its median is ``median_s`` before the floor)."""
-    value = latency.median_s * math.exp(latency.sigma_log * rng.standard_normal())
-    return max(latency.min_s, value)
-
-
-def recall_probability(area_px: float, recall: Recall, scale: float = 1.0) -> float:
-    """Detection probability of an object with ``area_px`` visible pixels: logistic in log
-    area, ``max / 2`` at ``area50_px * scale``."""
-    if area_px <= 0:
-        return 0.0
-    z = (math.log(area_px) - math.log(recall.area50_px * scale)) / recall.log_width
-    return recall.max / (1.0 + math.exp(-z))
-
-
-def false_positive_rates(
-    fp: FalsePositives, staleness_rad: float, target_distances_m: list[float]
-) -> tuple[float, float, list[float]]:
-    """Expected false detections per frame for one proposal, by cause: (base, staleness,
-    per visible target instance at its distance); a visible target needs a finite distance."""
-    if not all(math.isfinite(d) for d in target_distances_m):
-        raise ValueError("every visible target object needs a finite distance_m")
-    base = fp.scale * fp.base_per_frame
-    stale = fp.scale * fp.staleness_per_rad * max(0.0, staleness_rad)
-    per_target = [
-        fp.scale * fp.distance_per_m * max(0.0, d - fp.distance_onset_m) for d in target_distances_m
-    ]
-    return base, stale, per_target
-
-
-def bleed_mask(
-    mask: np.ndarray, depth_m: np.ndarray | None, radius_px: int, tolerance_m: float
-) -> np.ndarray:
-    """``mask`` grown by ``radius_px`` into pixels at similar or farther depth than the masked
-    object's median (or with invalid depth); a plain dilation when there is no depth image."""
-    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius_px + 1, 2 * radius_px + 1))
-    grown = cv2.dilate(mask.astype(np.uint8), kernel).astype(bool) & ~mask
-    if depth_m is not None:
-        valid = np.isfinite(depth_m) & (depth_m > 0)
-        own = depth_m[mask & valid]
-        if own.size:
-            grown &= ~valid | (depth_m >= float(np.median(own)) - tolerance_m)
-    return mask | grown
-
-
-def ellipse_mask(
-    shape: tuple[int, int], centre_xy: tuple[float, float], area_px: float, aspect: float
-) -> np.ndarray:
-    """An axis-aligned filled ellipse of ``area_px`` and width/height ``aspect`` (clipped)."""
-    a = math.sqrt(area_px * aspect / math.pi)
-    b = math.sqrt(area_px / (aspect * math.pi))
-    yy, xx = np.ogrid[: shape[0], : shape[1]]
-    return ((xx - centre_xy[0]) / a) ** 2 + ((yy - centre_xy[1]) / b) ** 2 <= 1.0

@@ -1,7 +1,9 @@
 # Error models of the simulated perception (navpatch.sim.perception), one reason per value.
 #
-# STATUS: calibrated (calibration.status and calibration.record below): the two free parameters
-# hold the values the protocol chose; every other value is as reasoned before any run. They come
+# STATUS: see calibration.status and calibration.record below: once calibrated, the two free
+# parameters hold the values the protocol chose; every other value is as reasoned before any run
+# (version 2, "error models v2": shaped by the paper's failure modes and by sensor physics, never
+# by the strategy in use; v1's record is in git history and docs/results). They come
 # from the paper's numbers where it gives them (VLM latency 1.801 s, grounding latency 131.1 ms,
 # the confidence threshold 0.65 of SPEC.md) and otherwise from what open-vocabulary detection
 # and segmentation are known to do; the paper describes its failure modes only qualitatively
@@ -17,7 +19,7 @@
 # frame-wise row; the other three configurations are then reported as they come out. Neither
 # these error models nor SPEC.md's parameters are ever tuned to improve the navpatch row.
 
-version: 1  # schema version of this file; the loader refuses any other
+version: 2  # schema version of this file (2: error models v2); the loader refuses any other
 reference_image_px: 307200  # 640 x 480, the RealSense D435 colour mode the areas are thought in
 
 seeds:
@@ -58,25 +60,31 @@ grounding:
     min_s: 0.05  # both models' forward passes on the paper's laptop RTX 4090 take at least this
   recall:
     max: 0.95  # even large, clear objects are missed now and then by a zero-shot detector
-    area50_px: 340  # calibrated (reasoned 150, ~12 x 12 px): ~18 x 18 px gives half the maximum recall
-    log_width: 0.5  # logistic in log area: at area50 340, 0.02, 0.58, 0.90 x max at 50, 400, 1000 px
+    area50_px: 150  # free (calibration): reasoned ~12 x 12 px gives half the maximum recall
+    log_width: 0.5  # logistic in log area: at area50 150, 0.10, 0.88, 0.98 x max at 50, 400, 1000 px
     correlation_time_s: 0.5  # misses persist: the view changes on this scale (0.4 m at 0.8 m/s)
   min_mask_px: 20  # SAM returns nothing usable below this; smaller masks are dropped
-  false_positives:
-    scale: 4  # calibrated (reasoned 1.0, the grid's top): multiplies every rate below (ratios as reasoned)
+  false_positives:  # boxes on background (floor, walls, clutter); each cause has its own place
+    scale: 1.0  # free (calibration): multiplies every rate below (their ratios as reasoned)
     base_per_frame: 0.02  # per proposal: a fresh phrase at a 0.35 box threshold rarely misfires
     distance_onset_m: 2.0  # nearer than this a target is large in the image and well localised
     distance_per_m: 0.04  # per target per metre beyond onset: 0.16 per frame at 6 m (paper)
     staleness_per_rad: 0.15  # per proposal: 0.24 per frame after a 90 deg turn (paper)
     max_per_frame: 3  # per proposal: a detector keeps only a few boxes above threshold per phrase
-    on_object_probability: 0.35  # a false box lands on another object (phrase confusion) ...
-    blob_min_px: 100  # ... otherwise on background: area log-uniform between these two values
-    blob_max_px: 3000  # a floor patch or wall texture region the size of a nearby object
-    near_offset_min: 1.0  # a distance-caused box is mislocalised next to its small target: centre
-    near_offset_max: 3.0  # offset 1-3 target sizes (box spills onto the surroundings)
+    blob_min_px: 100  # base and stale boxes: anywhere on background, area log-uniform between
+    blob_max_px: 3000  # these two values: a floor patch or wall texture the size of an object
+    near_offset_min: 1.5  # a distance-caused box is mislocalised beside its small target: centre
+    near_offset_max: 4.0  # offset 1.5-4 target sizes, on the clutter around it (paper: "many
+    near_lateral_max_deg: 45  # occur outside the traversed corridor"): within 45 deg of the image
+    near_depth_tolerance_m: 0.30  # horizontal, on pixels no nearer than the target minus this
     near_area_min: 1.0  # and its region is 1-3 times the target's area (at least blob_min_px),
     near_area_max: 3.0  # since it covers the target's neighbourhood rather than the target
     blob_aspect_max: 2.0  # false regions are ellipses, width/height log-uniform in [1/2, 2]
+  confusion:  # a phrase that fires on another annotated object ("traffic cone" on a red bin)
+    pair_probability: 0.10  # per (phrase, object) pair per trial: most pairs look nothing alike
+    max_per_frame: 0.25  # a confusable pair, own target absent: one frame in four (persistent)
+    # the rate falls as the phrase's own target grows in the image: rate = max_per_frame x
+    # (1 - recall(own target area) / recall.max), so it fires mainly when the target is small
   bleed:
     probability: 0.30  # SAM 2.1 box-prompted masks often leak at low-contrast boundaries (floor)
     min_px: 1  # leak width drawn uniformly between min_px and max_px
@@ -93,25 +101,46 @@ grounding:
     sigma: 0.08  # spread of both, so the score alone does not separate true from false
     floor: 0.35  # GroundingDINO's usual box threshold: nothing below it is returned
 
-calibration:
-  status: calibrated  # becomes `calibrated` (with `record`) once the protocol below has run
+camera:  # the RGB-D camera's physics (SimCamera); a true detection is mislocalised by these
+  depth:
+    subpixel_px: 0.08  # D4xx tuning guide: typical subpixel disparity accuracy of a D435
+    baseline_m: 0.050  # D435 stereo baseline
+    focal_px: 446.8  # depth stream 848 px wide, 87 deg HFOV: 424 / tan(43.5 deg)
+    # RMS error = z^2 x subpixel / (focal x baseline) = 0.0036 z^2: 1.4 cm at 2 m, 5.7 cm at 4 m
+    invalid_fraction: 0.005  # scattered dropouts anywhere in the image
+    edge_jump_m: 0.10  # a pixel whose neighbour is this much nearer lies in a stereo shadow ...
+    edge_invalid_probability: 0.5  # ... and is invalid this often (holes at object edges)
+    dark_luminance: 40  # 0-255: surfaces darker than this (a black cable) give weak texture ...
+    dark_invalid_probability: 0.2  # ... and lose this share of their depth pixels
+  extrinsic:  # camera mount error against the calibrated extrinsic, drawn once per trial
+    rotation_sigma_deg: 0.3  # per axis: a hand calibration is off by a few tenths of a degree
+    translation_sigma_m: 0.003  # per axis: and by a few millimetres
+  time_offset:  # image stamp against the robot pose it was taken from
+    bias_sigma_ms: 5.0  # per trial: a constant offset between the camera and pose clocks
+    jitter_sigma_ms: 3.0  # per frame: exposure and driver timestamping jitter
+
+calibration:  # v2, stated on 2026-12-18 before any run of error models v2
+  status: uncalibrated  # becomes `calibrated` (with `record`) once the protocol below has run
   target: frame-wise  # the only configuration the error models are fitted to
-  target_row: {SR: 70.0, FCR: 68.4, MCR: 22.4, PUR: 95.4}  # paper, ablation table, frame-wise
-  fitted_metrics: [FCR, MCR]  # perception-driven; SR depends on the planner, PUR is structural
+  target_row: {SR: 70.0, FCR: 68.4, FCR_patch: 68.4, MCR: 22.4, PUR: 95.4}  # paper, frame-wise (its one FCR, read both ways)
+  fitted_metrics: [FCR_patch, MCR]  # perception-driven, and comparable: FCR per patch (v1 fitted
+  # FCR per event, which for frame-wise is the false share of all routed observations, because
+  # frame-wise writes a REPLACE for nearly every one; that drove v1's scale to its grid's top)
   acceptance_pp: 10.0  # "near": each fitted metric within 10 percentage points of the paper
   free_parameters:  # nothing else moves
     - grounding.recall.area50_px  # sets how many visible objects are never localised (MCR)
-    - grounding.false_positives.scale  # sets how many commits are false (FCR)
-  grid:  # stated before any run: geometric ladders (x1.5, x2) around the values above
-    grounding.recall.area50_px: [100, 150, 225, 340]  # ~10x10 to ~18x18 px half-recall sizes
-    grounding.false_positives.scale: [0.5, 1.0, 2.0, 4.0]  # halve to quadruple the reasoned rates
+    - grounding.false_positives.scale  # sets how many patches are false (FCR)
+  grid:  # stated before any run: geometric ladders around the reasoned values, the reasoned one
+    # inside, wide enough (x16 in scale, x4 in area) that the optimum should not sit on an edge
+    grounding.recall.area50_px: [75, 150, 300]  # ~9x9 to ~17x17 px half-recall sizes
+    grounding.false_positives.scale: [0.25, 0.5, 1.0, 2.0, 4.0]  # quarter to quadruple
   protocol:
     - "1. Fix this file, SPEC.md's parameters and the simulator; record the git commit."
-    - "2. Run the frame-wise configuration only, 2 trials per layout and grid point (160 trials; the paper's 10 do not fit a 2-core budget), with calibration seeds, 90 s timeout."
+    - "2. Run the frame-wise configuration only, 2 trials per layout and grid point (150 trials), with calibration seeds, 90 s timeout, the trial protocol of the README."
     - "3. For every grid point compute sum |metric - target| over fitted_metrics (pooled rates)."
     - "4. Take the point with the smallest sum; ties go to the point nearest the values above."
     - "5. Write that point here, set status: calibrated, fill record; never widen the grid."
-    - "6. If no point is within acceptance_pp, say so in the report; keep the best point anyway."
-    - "7. Run all four configurations with evaluation seeds (disjoint, paired across configs)."
+    - "6. If no point is within acceptance_pp, or the best point is on the grid's edge, say so in the report; keep the best point anyway."
+    - "7. Run all configurations with evaluation seeds (disjoint, paired across configs)."
     - "8. Report every row as it comes out; no error model or SPEC value changes after step 5."
-  record: {"commit": "a3c1c65", "note": "commit at the start of the run", "date": "2026-12-14", "trials_per_layout_and_point": 2, "values": {"grounding.recall.area50_px": 340.0, "grounding.false_positives.scale": 4.0}, "frame_wise_rates": {"sr": 0.4, "fcr": 0.5914445133292002, "mcr": 0.2727272727272727, "pur": 1.0, "trials": 10, "counts": {"trials": 10, "success": 4, "committed": 1613, "false_commits": 954, "visible": 33, "missed": 9, "routed": 1613, "changed": 1613}}, "score_pp": 14.13, "within_acceptance": true}  # written by navpatch bench calibrate
+  record: null  # filled by navpatch bench calibrate --write

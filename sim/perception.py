@@ -33,12 +33,8 @@ from navpatch.services.vlm.backend import VlmAnswer, VlmBackend, register_vlm_ba
 from navpatch.shared.messages import Proposal, RgbImage
 from navpatch.shared.schemas import Action, ExtendMode, ExtentLevel
 
-from .error_models import (
-    ErrorModels,
-    backend_rng,
-    draw_latency,
-    load_error_models,
-)
+from .error_formulas import draw_latency
+from .error_models import ErrorModels, backend_rng, load_error_models
 from .truth import (
     AnswerRecord,
     FrameTruth,

@@ -15,13 +15,16 @@ import numpy as np
 from navpatch.services.grounding.backend import GroundingBackend, register_grounding_backend
 from navpatch.shared.messages import Detection, Mask, Proposal, RgbImage
 
-from .error_models import (
+from .error_formulas import (
     bleed_mask,
+    confusable_pairs,
+    confusion_rate,
     draw_latency,
     ellipse_mask,
     false_positive_rates,
     recall_probability,
 )
+from .error_models import backend_rng
 from .perception import _key, _SimBackend
 from .truth import FrameTruth, ObjectTruth, PerceptionState
 
@@ -41,6 +44,7 @@ class SimGroundingBackend(_SimBackend, GroundingBackend):
     ):
         self._setup(truth, params, seed, state, "grounding_stream", "grounding", link)
         self._latent: dict[tuple[int, str], tuple[float, float]] = {}
+        self._pairs: set[tuple[str, int]] | None = None
         self.last_latency_s = 0.0
 
     def detect(self, image: RgbImage, proposals: Sequence[Proposal]) -> list[Detection]:
@@ -103,7 +107,8 @@ class SimGroundingBackend(_SimBackend, GroundingBackend):
         return mask
 
     def _false_detections(self, found, frame, proposal, targets, counts, scale, stale) -> None:
-        """Poisson count of false boxes by cause (base, staleness, each target's distance)."""
+        """Poisson count of false boxes on background by cause (base, staleness, each target's
+        distance), then the phrase's confusions with other annotated objects."""
         fp = self.params.grounding.false_positives
         base, stale_rate, per_target = false_positive_rates(
             fp, stale, [t.distance_m for t in targets]
@@ -111,45 +116,87 @@ class SimGroundingBackend(_SimBackend, GroundingBackend):
         causes: list[ObjectTruth | str] = ["base", "stale", *targets]
         rates = np.array([base, stale_rate, *per_target])
         total = float(rates.sum())
-        if total <= 0:
-            return
-        min_px = self.params.grounding.min_mask_px * scale
-        key = _key(proposal.category)
-        others = [o for o in frame.objects if _key(o.category) != key and counts[o.index] >= min_px]
         own = np.isin(frame.instance, [t.instance_id for t in targets])
-        for _ in range(min(int(self.rng.poisson(total)), fp.max_per_frame)):
+        n = min(int(self.rng.poisson(total)), fp.max_per_frame) if total > 0 else 0
+        for _ in range(n):
             cause = causes[int(self.rng.choice(len(causes), p=rates / total))]
             label = cause if isinstance(cause, str) else "distance"
             self.state.counters[f"false_{label}"] += 1
-            if others and self.rng.random() < fp.on_object_probability:
-                other = others[int(self.rng.integers(len(others)))]
-                mask = self._segment(frame, other, scale)
-                self.state.counters["false_on_object"] += 1
+            if isinstance(cause, str):
+                mask = self._blob(frame, scale)
             else:
-                near = None if isinstance(cause, str) else cause
-                mask = self._blob(frame, near, counts, scale) & ~own
-                self.state.counters["false_on_background"] += 1
-            self._emit(found, mask, proposal, False, scale)
+                mask = self._near_blob(frame, cause, counts, scale)
+                if mask is None:
+                    self.state.counters["false_distance_no_background"] += 1
+                    continue
+            self.state.counters["false_on_background"] += 1
+            self._emit(found, mask & ~own, proposal, False, scale)
+        self._confusions(found, frame, proposal, targets, counts, scale)
 
-    def _blob(self, frame, near: ObjectTruth | None, counts, scale: float) -> np.ndarray:
-        """An elliptic false region: next to a small target, or anywhere in the image."""
+    def _confusions(self, found, frame, proposal, targets, counts, scale) -> None:
+        """False boxes on other annotated objects, only for the (phrase, object) pairs drawn
+        confusable in this trial, at a rate that falls as the phrase's own target grows."""
+        g = self.params.grounding
+        if g.confusion.pair_probability <= 0 or g.confusion.max_per_frame <= 0:
+            return
+        key, min_px = _key(proposal.category), g.min_mask_px * scale
+        own_area = max((counts[t.index] for t in targets), default=0)
+        rate = confusion_rate(g.confusion, own_area, g.recall, scale)
+        for obj in frame.objects:
+            if _key(obj.category) == key or counts[obj.index] < min_px:
+                continue
+            if (key, obj.index) not in self._confusable(frame):
+                continue
+            if self.rng.random() < rate:
+                self.state.counters["false_confusion"] += 1
+                self._emit(found, self._segment(frame, obj, scale), proposal, False, scale)
+
+    def _confusable(self, frame: FrameTruth) -> set[tuple[str, int]]:
+        """This trial's confusable (category, object) pairs, drawn once from their own stream
+        (so they do not depend on the order frames and proposals arrive in)."""
+        if self._pairs is None:
+            categories = sorted({_key(o.category) for o in frame.objects})
+            rng = backend_rng(self.seed, f"{self.params.seeds.grounding_stream}-confusion")
+            p = self.params.grounding.confusion.pair_probability
+            self._pairs = confusable_pairs(rng, categories, len(frame.objects), p)
+        return self._pairs
+
+    def _blob(self, frame: FrameTruth, scale: float) -> np.ndarray:
+        """A base or stale false region: an ellipse anywhere in the image (unrelated regions)."""
         fp, rng = self.params.grounding.false_positives, self.rng
         h, w = frame.shape
+        cx, cy = rng.uniform(0, w), rng.uniform(0, h)
         floor_px = fp.blob_min_px * scale
-        if near is not None:
-            ys, xs = np.nonzero(frame.mask(near.index))
-            size = math.sqrt(counts[near.index])
-            offset = size * rng.uniform(fp.near_offset_min, fp.near_offset_max)
-            angle = rng.uniform(0.0, math.tau)
-            cx, cy = xs.mean() + offset * math.cos(angle), ys.mean() + offset * math.sin(angle)
-            area = max(
-                floor_px, counts[near.index] * rng.uniform(fp.near_area_min, fp.near_area_max)
-            )
-        else:
-            cx, cy = rng.uniform(0, w), rng.uniform(0, h)
-            area = math.exp(rng.uniform(math.log(floor_px), math.log(fp.blob_max_px * scale)))
+        area = math.exp(rng.uniform(math.log(floor_px), math.log(fp.blob_max_px * scale)))
         aspect = math.exp(rng.uniform(-1.0, 1.0) * math.log(fp.blob_aspect_max))
         return ellipse_mask((h, w), (cx, cy), area, aspect)
+
+    def _near_blob(self, frame, near: ObjectTruth, counts, scale: float) -> np.ndarray | None:
+        """A distance-caused false region beside its small target: centred 1.5-4 target sizes
+        away within ``near_lateral_max_deg`` of the image horizontal, on background no nearer
+        than the target (so its support lies beside or beyond the target, mostly outside the
+        corridor the robot drives); None when no such background is in view."""
+        fp, rng = self.params.grounding.false_positives, self.rng
+        h, w = frame.shape
+        ys, xs = np.nonzero(frame.mask(near.index))
+        size = math.sqrt(counts[near.index])
+        offset = size * rng.uniform(fp.near_offset_min, fp.near_offset_max)
+        tilt = math.radians(fp.near_lateral_max_deg) * rng.uniform(-1.0, 1.0)
+        side = 1.0 if rng.random() < 0.5 else -1.0
+        cx = xs.mean() + side * offset * math.cos(tilt)
+        cy = ys.mean() - offset * abs(math.sin(tilt))  # up in the image: beyond, never nearer
+        area = max(
+            fp.blob_min_px * scale,
+            counts[near.index] * rng.uniform(fp.near_area_min, fp.near_area_max),
+        )
+        aspect = math.exp(rng.uniform(-1.0, 1.0) * math.log(fp.blob_aspect_max))
+        mask = ellipse_mask((h, w), (cx, cy), area, aspect) & (frame.instance == 0)
+        if frame.depth_m is not None:
+            depth = frame.depth_m
+            own = depth[frame.mask(near.index) & (depth > 0)]
+            if own.size:
+                mask &= (depth <= 0) | (depth >= float(np.median(own)) - fp.near_depth_tolerance_m)
+        return mask if mask.any() else None
 
     def _emit(self, found, mask: np.ndarray, proposal: Proposal, true: bool, scale: float) -> None:
         """Append a detection for ``mask`` (box = its bounding box) unless SAM would drop it."""

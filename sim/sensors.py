@@ -32,6 +32,14 @@ from navpatch.shared.messages import DepthImage, LidarScan, Pose, RgbImage
 from navpatch.shared.schemas import Intrinsics, Transform
 from navpatch.synthetic.sensors import GOLDEN_ANGLE
 
+from .camera_errors import (
+    depth_noise,
+    draw_mount_error,
+    draw_time_offset_s,
+    pose_at_offset,
+    stereo_invalid,
+)
+from .error_models import CameraErrors
 from .world import SimWorld
 
 MISS_RGB = (228, 228, 232)
@@ -63,6 +71,13 @@ class SimCamera:
     """False: RGB in flat geom colours, unlit (for runs whose detector reads the ray-hit ids,
     not the pixels: about 6 ms a frame less)."""
     _last_cast: tuple | None = field(default=None, init=False, repr=False)
+    errors: CameraErrors | None = None
+    """Error models v2 (``camera_errors``): physical depth noise and invalid pixels, a mount
+    error and an image/pose time offset drawn from the first capture's generator; None: the
+    ideal camera above (``depth_noise_k``, ``invalid_fraction``), exact mount and stamps."""
+    _mount_error: np.ndarray | None = field(default=None, init=False, repr=False)
+    _bias_s: float = field(default=0.0, init=False, repr=False)
+    _previous: tuple | None = field(default=None, init=False, repr=False)
 
     @cached_property
     def intrinsics(self) -> Intrinsics:
@@ -89,7 +104,10 @@ class SimCamera:
     ) -> tuple[RgbImage, DepthImage, np.ndarray]:
         """RGB, noisy depth and the instance image (H, W) int32 (object index + 1, 0 for floor,
         walls, plain obstacles and misses) seen from the base pose ``robot_pose`` in the map."""
-        cam = robot_pose.matrix() @ self.extrinsic.matrix()
+        mount = self.extrinsic.matrix()
+        if self.errors is not None:
+            robot_pose, mount = self._physical(robot_pose, stamp, rng)
+        cam = robot_pose.matrix() @ mount
         cached = self._last_cast
         if cached is not None and np.array_equal(cached[0], cam):
             _, dirs, hits, rgb = cached  # the scene is static: the same pose sees the same hits
@@ -99,11 +117,18 @@ class SimCamera:
             rgb = None
         z = hits.dist
         valid = hits.hit & (z >= self.min_depth_m) & (z <= self.max_depth_m)
-        noisy = z + rng.normal(0.0, 1.0, z.shape) * (
-            self.depth_noise_k * np.where(valid, z, 0) ** 2
-        )
-        valid &= rng.random(z.shape) >= self.invalid_fraction
         shape = (self.height, self.width)
+        if self.errors is None:
+            noisy = depth_noise(z, valid, self.depth_noise_k, rng)
+            valid &= rng.random(z.shape) >= self.invalid_fraction
+        else:
+            physics = self.errors.depth
+            noisy = depth_noise(z, valid, physics.noise_k, rng)
+            lum = self._flat(hits).astype(np.float32) @ np.array([0.299, 0.587, 0.114], np.float32)
+            lost = stereo_invalid(
+                z.reshape(shape), valid.reshape(shape), lum.reshape(shape), physics, rng
+            )
+            valid &= ~lost.reshape(-1)
         depth = np.where(valid, noisy, 0.0).astype(np.float32).reshape(shape)
         if rgb is None:
             rgb = (self._shade(hits, dirs) if self.shade else self._flat(hits)).reshape(*shape, 3)
@@ -117,6 +142,17 @@ class SimCamera:
             DepthImage(**common, extrinsic=self.extrinsic, depth_m=depth),
             instances,
         )
+
+    def _physical(self, robot_pose: Transform, stamp: float, rng: np.random.Generator):
+        """(pose the image was really taken from, true mount) under ``errors``: the mount error
+        and the clock bias are drawn at the first capture, the jitter at every one."""
+        if self._mount_error is None:
+            self._mount_error = draw_mount_error(rng, self.errors)
+            self._bias_s = 1e-3 * self.errors.time_offset.bias_sigma_ms * float(rng.normal())
+        offset = draw_time_offset_s(rng, self.errors, self._bias_s)
+        taken = pose_at_offset(robot_pose, self._previous, stamp, offset)
+        self._previous = (stamp, robot_pose)
+        return taken, self.extrinsic.matrix() @ self._mount_error
 
     @cached_property
     def _palette(self) -> np.ndarray:

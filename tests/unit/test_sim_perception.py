@@ -17,16 +17,13 @@ from navpatch.services.grounding.backend import GROUNDING_BACKENDS
 from navpatch.services.vlm.backend import VLM_BACKENDS
 from navpatch.shared.messages import Proposal, RgbImage
 from navpatch.shared.schemas import Action, ExtendMode, ExtentLevel, Intrinsics, Transform
-from navpatch.sim.error_models import (
-    DEFAULT_PATH,
-    backend_rng,
+from navpatch.sim.error_formulas import (
     bleed_mask,
     ellipse_mask,
     false_positive_rates,
-    load_error_models,
     recall_probability,
-    trial_seed,
 )
+from navpatch.sim.error_models import DEFAULT_PATH, backend_rng, load_error_models, trial_seed
 from navpatch.sim.perception import SimGroundingBackend, SimVlmBackend
 from navpatch.sim.truth import (
     AnswerRecord,
@@ -65,6 +62,7 @@ def params(**values):
         "grounding.bleed.probability": 0.0,
         "grounding.border_cut.probability": 0.0,
         "grounding.false_positives.scale": 0.0,
+        "grounding.confusion.pair_probability": 0.0,
         "grounding.recall.correlation_time_s": 0.0,
     }
     return load_error_models().with_values(base | values)
