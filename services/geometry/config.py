@@ -72,6 +72,24 @@ class GeometryConfig(BaseModel):
     remove_margin_m: float = Field(
         0.10, ge=0, description="ours: margin added around a REMOVE region (disc dilation)"
     )
+    floor_band_m: float | None = Field(
+        0.05,
+        description=(
+            "m of map-frame height (ours): for EXTEND and REMOVE, selected-cluster points with "
+            "z below this lie on the floor plane and are left out of the anchor, r_obj and "
+            "region (a mask's bleed onto the floor would inflate them); ADD keeps them (flat "
+            "objects such as cables are all floor-level points). None: every point is kept"
+        ),
+    )
+    r_obj_percentile: float = Field(
+        90.0,
+        gt=0,
+        le=100,
+        description=(
+            "percent (ours): EXTEND's r_obj is this percentile of the anchor-to-point distances, "
+            "not their maximum, so stray points cannot inflate the shape; 100: the maximum"
+        ),
+    )
     extent_small_m: float = Field(0.30, gt=0, description="SPEC: EXTEND extent 'small'")
     extent_medium_m: float = Field(0.80, gt=0, description="SPEC: EXTEND extent 'medium'")
     extent_large_m: float = Field(1.50, gt=0, description="SPEC: EXTEND extent 'large'")

@@ -35,7 +35,7 @@ from .cluster import Clusters, euclidean_clusters_many
 from .config import GeometryConfig
 from .points import ProjectedPoints, depth_candidates, project_lidar, transform_points
 from .quality import admit, border_counts, modality_quality
-from .regions import add_region, extend_region, ground_xy, mean_xy, remove_region
+from .regions import add_region, extend_region, ground_xy, mean_xy, off_floor, remove_region
 from .report import Support, instance_message
 from .sync import FrameSync, SyncedFrame
 
@@ -82,7 +82,8 @@ def _region(
         counters["extend_without_mode"] += 1
         return None
     e = cfg.extent_m(det.extent)
-    return extend_region(xy, frame.robot_xy, frame.robot_yaw, det.mode, e, res)
+    pct = cfg.r_obj_percentile
+    return extend_region(xy, frame.robot_xy, frame.robot_yaw, det.mode, e, res, pct)
 
 
 def _support(
@@ -95,7 +96,9 @@ def _support(
     counters: Counter[str],
 ) -> Support:
     """One modality's selected cluster and its region (SPEC: clusters, region; REMOVE regions
-    come from LiDAR only)."""
+    come from LiDAR only). For EXTEND and REMOVE the cluster's floor-plane points are left out
+    of the region and anchor; fewer than ``min_selected_cluster_points`` left: no region
+    (``cluster_on_floor``)."""
     n_clu = clusters.selected_size
     no_region = det.action is Action.REMOVE and modality is not Modality.LIDAR  # SPEC
     if n_clu < cfg.min_selected_cluster_points or no_region:
@@ -104,13 +107,19 @@ def _support(
         selected = np.ascontiguousarray(cand_cam)
     else:
         selected = cand_cam[clusters.selected_indices]
-    xy = ground_xy(transform_points(selected, frame.T_map_cam))
-    inside = (np.abs(xy) <= MAP_LIMIT_M).all(axis=1)  # also False for NaN
+    points = transform_points(selected, frame.T_map_cam)
+    inside = (np.abs(points[:, :2]) <= MAP_LIMIT_M).all(axis=1)  # also False for NaN
     if not inside.all():
         counters["points_beyond_map_limit"] += int(np.count_nonzero(~inside))
-        xy = xy[inside]
-        if len(xy) == 0:
+        points = points[inside]
+        if len(points) == 0:
             return Support(modality, len(cand_cam), n_clu, None, None)
+    if det.action is not Action.ADD and cfg.floor_band_m is not None:  # SPEC: EXTEND shapes
+        points = points[off_floor(points, cfg.floor_band_m)]
+        if len(points) < cfg.min_selected_cluster_points:  # n_clu and q stay the cluster's
+            counters["cluster_on_floor"] += 1
+            return Support(modality, len(cand_cam), n_clu, None, None)
+    xy = ground_xy(points)
     region = _region(det, modality, xy, frame, cfg, counters)
     return Support(modality, len(cand_cam), n_clu, region, mean_xy(xy))
 
@@ -238,7 +247,8 @@ class GeometryCore:
 
     ``rejected`` counts pushed messages refused (``stale_stamp_<stream>``); ``discarded`` counts
     parts of accepted ones that could not be used (``no_pose`` frames, ``depth_size_mismatch``,
-    ``extend_without_mode``, ``points_beyond_range``, ``points_beyond_map_limit``); ``counts``
+    ``extend_without_mode``, ``points_beyond_range``, ``points_beyond_map_limit``,
+    ``cluster_on_floor``: an EXTEND or REMOVE modality left without a region); ``counts``
     counts processed frames
     (``frames``, ``expired_frames``, ``frames_without_lidar``, ``frames_without_depth``,
     ``instances``, ``admitted``) for the node's heartbeat.

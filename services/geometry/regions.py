@@ -1,12 +1,20 @@
 """Correction regions on the world lattice from a selected cluster (SPEC: region ADD/REMOVE/EXTEND).
 
-Map-frame cluster points are projected to the ground by dropping z, then:
+Map-frame cluster points are projected to the ground by dropping z. For EXTEND and REMOVE the
+points on the floor plane (map z below ``GeometryConfig.floor_band_m``, ours 0.05 m; the map
+frame's z = 0 is the floor) are left out first (``off_floor``, applied by ``core``): a mask that
+bleeds onto the floor brings floor points into the cluster, which chain along the floor through
+the 0.12 m clustering and inflated cone keep-out discs to thousands of cells. ADD keeps them:
+a floor cable is nothing but floor-level points. Then:
 
 * ADD: the cells holding the projected points (``Region.from_points``).
 * REMOVE (LiDAR only): those cells closed by a square kernel (dilate then erode, ours 3x3) and
   grown by a margin (ours 0.10 m) with a disc kernel, on a padded local raster (OpenCV).
 * EXTEND: a shape around the anchor, per SPEC's "EXTEND shapes (our definitions)"; see
-  ``extend_region``.
+  ``extend_region``. r_obj is a percentile of the anchor-to-point distances (ours 90,
+  ``GeometryConfig.r_obj_percentile``; numpy's linear interpolation between order statistics)
+  rather than their maximum, so that a few stray points cannot inflate the shape; 100 gives the
+  maximum, the function's default.
 
 Shape rasterization rule (ours): a cell belongs to a shape when its centre lies inside the
 closed shape. It is evaluated exactly on the cell centres of a local raster rather than with
@@ -35,6 +43,13 @@ _EPS = 1e-9
 def ground_xy(points_map: np.ndarray) -> np.ndarray:
     """(N, 2) ground projection of (N, 3) map-frame points (z dropped)."""
     return np.asarray(points_map, dtype=np.float64).reshape(-1, 3)[:, :2]
+
+
+def off_floor(points_map: np.ndarray, floor_band_m: float) -> np.ndarray:
+    """(N,) True for the (N, 3) map-frame points at or above ``floor_band_m`` (map z = 0 is the
+    floor); NaN heights count as on the floor."""
+    z = np.asarray(points_map, dtype=np.float64).reshape(-1, 3)[:, 2]
+    return z >= floor_band_m
 
 
 def add_region(xy: np.ndarray, resolution_m: float) -> Region:
@@ -95,21 +110,28 @@ class ExtendFrame:
     """Anchor a, object radius r_obj and robot-to-anchor direction u of an EXTEND shape."""
 
     anchor: np.ndarray  # (2,) centroid of the projected cluster
-    r_obj_m: float  # largest distance from the anchor to a projected point
+    r_obj_m: float  # the chosen percentile of the anchor-to-point distances
     u: np.ndarray  # (2,) unit vector from the robot position to the anchor
+    r_max_m: float  # largest anchor-to-point distance (>= r_obj_m)
 
 
-def extend_frame(xy: np.ndarray, robot_xy: np.ndarray, robot_yaw: float) -> ExtendFrame:
-    """SPEC's a, r_obj and u. When the robot stands on the anchor (closer than 1 mm), u is the
-    robot's heading (ours): the direction it faces is the best guess for "away from it"."""
+def extend_frame(
+    xy: np.ndarray, robot_xy: np.ndarray, robot_yaw: float, r_obj_percentile: float = 100.0
+) -> ExtendFrame:
+    """SPEC's a, r_obj and u. r_obj is the ``r_obj_percentile`` percentile of the distances from
+    a to the points (100: their maximum). When the robot stands on the anchor (closer than 1 mm),
+    u is the robot's heading (ours): the direction it faces is the best guess for "away from it".
+    """
     p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     a = mean_xy(p)
     dx, dy = p[:, 0] - a[0], p[:, 1] - a[1]
-    r_obj = float(np.sqrt(dx * dx + dy * dy).max())
+    dist = np.sqrt(dx * dx + dy * dy)
+    r_max = float(dist.max())
+    r_obj = r_max if r_obj_percentile >= 100.0 else float(np.percentile(dist, r_obj_percentile))
     d = a - np.asarray(robot_xy, dtype=np.float64)
     n = float(np.hypot(d[0], d[1]))
     u = d / n if n > 1e-3 else np.array([math.cos(robot_yaw), math.sin(robot_yaw)])
-    return ExtendFrame(a, r_obj, u)
+    return ExtendFrame(a, r_obj, u, r_max)
 
 
 def _box(lo, hi, resolution_m: float) -> tuple[int, int, int, int]:
@@ -199,22 +221,24 @@ def extend_region(
     mode: ExtendMode,
     extent_m: float,
     resolution_m: float,
+    r_obj_percentile: float = 100.0,
 ) -> Region:
-    """EXTEND: SPEC's shape for ``mode`` around the projected cluster ``xy``, with extent e.
+    """EXTEND: SPEC's shape for ``mode`` around the projected cluster ``xy``, with extent e and
+    r_obj the ``r_obj_percentile`` percentile of the anchor-to-point distances.
 
     AROUND: disc at a of radius r_obj + e. ACROSS: rectangle centred at a, half-length r_obj + e
     perpendicular to u and half-width r_obj along u. BEHIND: rectangle from the far side
     a + r_obj*u reaching e farther along u, half-width r_obj across u. Each is joined with the
     footprint and the anchor cell (module docstring).
     """
-    f = extend_frame(xy, robot_xy, robot_yaw)
+    f = extend_frame(xy, robot_xy, robot_yaw, r_obj_percentile)
     half_cell = 0.5 * resolution_m
     width = max(f.r_obj_m, half_cell)
     mode = ExtendMode(mode)
     if mode is ExtendMode.AROUND:
         shape = _disc(f.anchor, f.r_obj_m + extent_m, resolution_m)
-        if extent_m > resolution_m / math.sqrt(2.0) + 1e-6:
-            # a footprint cell's centre lies within half a diagonal of a point within r_obj of
+        if f.r_max_m + resolution_m / math.sqrt(2.0) + 1e-6 < f.r_obj_m + extent_m:
+            # a footprint cell's centre lies within half a diagonal of a point within r_max of
             # the anchor, so inside the disc already: the union would add nothing
             return Region.from_sorted_keys(raster_keys(*shape), resolution_m)
     elif mode is ExtendMode.ACROSS:

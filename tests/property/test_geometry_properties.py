@@ -48,16 +48,27 @@ cluster_xy = st.lists(st.tuples(coord, coord), min_size=1, max_size=30).map(
 )
 
 
+percentiles = st.sampled_from([50.0, 90.0, 100.0])
+
+
 @SETTINGS
-@given(cluster_xy, st.tuples(coord, coord), st.floats(min_value=0.0, max_value=2.0))
-def test_around_contains_the_footprint(xy, robot, extent):
+@given(cluster_xy, st.tuples(coord, coord), st.floats(min_value=0.0, max_value=2.0), percentiles)
+def test_around_contains_the_footprint(xy, robot, extent, pct):
     footprint = add_region(xy, RES)
-    r = extend_region(xy, np.array(robot), 0.0, ExtendMode.AROUND, extent, RES)
+    r = extend_region(xy, np.array(robot), 0.0, ExtendMode.AROUND, extent, RES, pct)
     assert footprint.intersection(r).same_cells(footprint)
-    # the bare disc already holds it once e covers half a cell diagonal (0.0354 m)
-    f = extend_frame(xy, np.array(robot), 0.0)
-    disc = disc_region(f.anchor, f.r_obj_m + extent + RES / np.sqrt(2), RES)
+    # the bare disc already holds it once its radius covers the farthest point plus half a
+    # cell diagonal (0.0354 m); r_obj is a percentile, at most that farthest distance
+    f = extend_frame(xy, np.array(robot), 0.0, pct)
+    assert f.r_obj_m <= f.r_max_m + 1e-12
+    disc = disc_region(f.anchor, f.r_max_m + RES / np.sqrt(2), RES)
     assert footprint.intersection(disc).same_cells(footprint)
+    # and the AROUND region holds the whole disc of r_obj + e
+    assert (
+        disc_region(f.anchor, f.r_obj_m + extent, RES)
+        .intersection(r)
+        .same_cells(disc_region(f.anchor, f.r_obj_m + extent, RES))
+    )
 
 
 @SETTINGS
@@ -66,9 +77,10 @@ def test_around_contains_the_footprint(xy, robot, extent):
     st.tuples(coord, coord),
     st.sampled_from(list(ExtendMode)),
     st.floats(min_value=0.0, max_value=2.0),
+    percentiles,
 )
-def test_every_extend_shape_holds_anchor_and_footprint(xy, robot, mode, extent):
-    r = extend_region(xy, np.array(robot), 0.3, mode, extent, RES)
+def test_every_extend_shape_holds_anchor_and_footprint(xy, robot, mode, extent, pct):
+    r = extend_region(xy, np.array(robot), 0.3, mode, extent, RES, pct)
     anchor_cell = Region.from_points(xy.mean(axis=0)[None, :], RES)
     assert anchor_cell.intersection(r).same_cells(anchor_cell)
     footprint = add_region(xy, RES)

@@ -249,3 +249,28 @@ def test_a_pose_beyond_any_map_gives_no_region_instead_of_a_crash(action):
     (obs,) = out.observations
     assert all(m.region is None for m in obs.modalities) and obs.candidate_region is None
     assert obs.modalities[0].n_clu == 121 and counters["points_beyond_map_limit"] >= 121
+
+
+@pytest.mark.parametrize("action", [Action.REMOVE, Action.EXTEND])
+def test_extend_and_remove_leave_the_floor_band_out(action):
+    # the face's 11 rows of points lie at map z 0.40, 0.42, .., 0.60. A band of 0.59 m leaves
+    # the top row, 11 points >= 8: still a region. A band of 0.61 m leaves nothing: no region,
+    # counted as ``cluster_on_floor``, while n_clu and q stay the cluster's (121 points)
+    kw = {"mode": ExtendMode.AROUND, "extent": ExtentLevel.SMALL} if action is Action.EXTEND else {}
+    det = detections(detection(action, **kw))
+    (obs,) = observe(det, lidar(), None, ROBOT, GeometryConfig(floor_band_m=0.59)).observations
+    assert obs.admitted and cells(obs.region) >= FACE
+    counters: Counter[str] = Counter()
+    cfg = GeometryConfig(floor_band_m=0.61)
+    (obs,) = observe(det, lidar(), None, ROBOT, cfg, counters).observations
+    (li,) = obs.modalities
+    assert li.region is None and not obs.admitted and obs.anchor_xy is None
+    assert li.n_clu == 121 and li.q == pytest.approx(Q_LIDAR)
+    assert counters == {"cluster_on_floor": 1}
+
+
+def test_add_keeps_points_of_the_floor_band():
+    # ADD: flat objects are all floor-level points, so no band applies
+    cfg = GeometryConfig(floor_band_m=0.61)
+    (obs,) = observe(detections(detection()), lidar(), None, ROBOT, cfg).observations
+    assert obs.admitted and cells(obs.region) == FACE
