@@ -22,6 +22,7 @@ import math
 import os
 import re
 import subprocess
+import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -161,6 +162,11 @@ def run_calibration(
         and abs(100 * best["rates"][m.lower()] - cal.target_row[m]) <= cal.acceptance_pp
         for m in cal.fitted_metrics
     )
+    edges = [
+        path
+        for path, values in cal.grid.items()
+        if len(values) > 1 and best["point"][path] in (min(values), max(values))
+    ]
     report = {
         "target": cal.target,
         "target_row": cal.target_row,
@@ -173,7 +179,9 @@ def run_calibration(
         "points": rows,
         "chosen": best,
         "within_acceptance": within,
+        "on_grid_edge": edges,
         "crashed_trials": crashed,
+        "command": " ".join(sys.argv),
         "git_commit": commit,
         "date": datetime.date.today().isoformat(),
         "wall_time_s": time.perf_counter() - t0,

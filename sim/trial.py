@@ -41,6 +41,7 @@ from navpatch.shared.schemas import Transform
 
 from . import perception  # noqa: F401 - registers the "sim" backends
 from .collision import ShapeSet, check
+from .error_models import load_error_models
 from .follower import NavigationController, NavStatus
 from .layout import load_layout
 from .metrics import GroundTruthObject, TrialRecord
@@ -88,7 +89,8 @@ class ClosedLoop:
         # trial's values win over the environment
         zenoh = transport == "zenoh"
         self.settings = load_settings(self.config_path) if zenoh else load_settings(**config)
-        self.camera = SimCamera(self.world, shade=spec.shade_rgb)
+        errors = load_error_models(overrides=spec.error_overrides).camera  # error models v2
+        self.camera = SimCamera(self.world, shade=spec.shade_rgb, errors=errors)
         self.lidar = SimLidar(self.world)
         self.localizer = SimLocalizer()
         self.rng = np.random.default_rng(spec.seed)
