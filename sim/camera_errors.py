@@ -39,7 +39,7 @@ def stereo_invalid(
 ) -> np.ndarray:
     """Boolean (H, W) of the pixels stereo loses: in a nearer edge's shadow, on dark surfaces
     (each with its probability) and scattered dropouts (``invalid_fraction``)."""
-    far = np.where(valid, z, np.inf).astype(np.float32)
+    far = np.where(valid, z, 1e6).astype(np.float32)  # invalid pixels: never a nearer edge
     nearest = cv2.erode(far, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
     shadow = valid & (far - nearest > physics.edge_jump_m)
     dark = valid & (luminance < physics.dark_luminance)

@@ -56,6 +56,7 @@ class Confidence(_Section):
 class VlmErrors(_Section):
     latency: Latency
     min_visible_px: float = Field(ge=1)
+    min_visible_length_px: float = Field(ge=1)
     miss_probability: float = Field(ge=0, le=1)
     wrong_action_probability: float = Field(ge=0, le=1)
     wrong_action_to: dict[Action, dict[Action, float]]

@@ -34,6 +34,8 @@ vlm:
     sigma_log: 0.20  # paper gives the median only; remote calls skew right: 5-95 % = 1.3-2.5 s
     min_s: 0.3  # no remote multimodal call returns faster than a network round trip plus decode
   min_visible_px: 400  # ~20 x 20 px: smaller is a speck to a VLM that sees the whole scene
+  min_visible_length_px: 120  # v2: a thin object this long is salient whatever its area (a cable
+  # across the floor is a 1-2 px line at 4 m; ~1/5 of the image width is what a VLM names)
   miss_probability: 0.10  # per visible category per answer; paper: misses are mostly the detector's
   wrong_action_probability: 0.05  # the actions differ clearly; paper blames localisation instead
   wrong_action_to:  # where a wrong action goes (weights over the other two actions)

@@ -3,7 +3,8 @@
 Both read the simulator's ground truth of a frame (``navpatch.sim.truth``) instead of pixels and
 draw their errors from ``error_models.yaml`` with a seeded generator each:
 
-- ``sim`` VLM: one proposal per visible category (at least ``min_visible_px``), carrying the
+- ``sim`` VLM: one proposal per visible category (at least ``min_visible_px``, or a thin object
+  at least ``min_visible_length_px`` long), carrying the
   object's phrase and action; a category may be missed, its action may be wrong (to one of the
   other two), an EXTEND's mode or extent may be off, the confidence is jittered so that some
   answers fall under SPEC's 0.65 threshold; the latency is lognormal around 1.8 s. The camera yaw
@@ -23,6 +24,7 @@ With ``truth="zenoh"`` (services as separate processes) a backend opens its own
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -52,6 +54,14 @@ ZENOH_TRUTH = "zenoh"
 
 def _key(category: str) -> str:
     return category.strip().lower()
+
+
+def _long_side(mask: np.ndarray) -> int:
+    """Pixels along the longer side of the mask's bounding box (0 for an empty mask)."""
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if not rows.size:
+        return 0
+    return int(max(rows[-1] - rows[0], cols[-1] - cols[0]) + 1)
 
 
 def resolve_params(params: ErrorModels | str | Path | Mapping[str, Any] | None) -> ErrorModels:
@@ -120,10 +130,13 @@ class SimVlmBackend(_SimBackend, VlmBackend):
         frame = self._frame(image)
         p = self.params.vlm
         counts = frame.pixel_counts()
-        min_px = p.min_visible_px * self.params.pixel_scale(*frame.shape)
+        scale = self.params.pixel_scale(*frame.shape)
+        min_px, min_len = p.min_visible_px * scale, p.min_visible_length_px * math.sqrt(scale)
         seen: dict[str, ObjectTruth] = {}  # per category, its largest visible instance
         for obj in sorted(frame.objects, key=lambda o: (-counts[o.index], o.index)):
-            if obj.action is not None and counts[obj.index] >= min_px:
+            if obj.action is None or not counts[obj.index]:
+                continue
+            if counts[obj.index] >= min_px or _long_side(frame.mask(obj.index)) >= min_len:
                 seen.setdefault(_key(obj.category), obj)
         proposals = []
         for category in sorted(seen):

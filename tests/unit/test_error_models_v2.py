@@ -219,3 +219,27 @@ def test_pose_at_offset_by_hand():
     assert taken.yaw == pytest.approx(0.045)
     assert pose_at_offset(p1, None, 0.1, 0.01) is p1  # first frame: nothing to extrapolate
     assert pose_at_offset(p1, (0.0, p1), 0.1, 0.01) is p1  # standing still
+
+
+def test_the_vlm_sees_a_thin_object_by_its_length():
+    """A cable across the floor is a 1 px line: too small by area (400 px), named once it is
+    ``min_visible_length_px`` long (here 60 px at the reference resolution)."""
+    from navpatch.sim.perception import SimVlmBackend
+
+    cable = ObjectTruth(2, "floor cable", "black cable", Action.ADD, distance_m=3.0)
+    p = params(
+        **{
+            "vlm.min_visible_px": 400,
+            "vlm.min_visible_length_px": 60,
+            "vlm.miss_probability": 0.0,
+        }
+    )
+    named = {}
+    for length in (50, 70):
+        inst = np.zeros((H, W), np.int32)
+        inst[40, 5 : 5 + length] = cable.instance_id
+        store = TruthStore()
+        store.put(FrameTruth(0, 0.0, inst, (cable,), 0.0, None))
+        vlm = SimVlmBackend(store, params=p, seed=1, state=PerceptionState())
+        named[length] = [q.category for q in vlm.propose(image(0)).proposals]
+    assert named == {50: [], 70: ["floor cable"]}
