@@ -1,4 +1,5 @@
-"""The paper's closed-loop metrics (SR, FCR, MCR, PUR) and runtime medians, as pure functions.
+"""The paper's closed-loop metrics and runtime medians, as pure functions: SR (strict and
+physical), FCR (per event and per patch), MCR, PUR.
 
 SPEC "Evaluation" fixes what each rate counts; this module decides the rest (our choices, each a
 parameter where it could reasonably go another way):
@@ -12,13 +13,19 @@ parameter where it could reasonably go another way):
   instance may match the same object, so a duplicate patch of an already covered object is a
   false commit. An instance's own REPLACE may keep its object. ``one_to_one=False`` drops the
   binding and judges every event against every object of its action.
-* FCR = false committed events / committed events. A REPLACE that drifted off its object is a
-  false commit even when the instance's COMMIT was correct.
+* FCR per event = false committed events / committed events. A REPLACE that drifted off its
+  object is a false commit even when the instance's COMMIT was correct.
+* FCR per patch = false patches / patches. A patch is one instance's correction from its COMMIT
+  to its REVOKE (a new COMMIT of the same instance, after a REVOKE or not, starts a new patch; a
+  REPLACE of an instance without a COMMIT in the record starts one too); it is false when none
+  of its committed versions (judged one by one as above, with the same binding) matched.
 * MCR: a visible object is covered when any committed event matched it at any time of the run;
   objects never inside the camera's field of view are left out of numerator and denominator.
 * PUR = observations_changed / observations_routed, the patch service's own counters.
-* SR: the goal reached, no collision, no timeout, and the curtain passed through where the
-  layout's route has one (``curtain_ok`` False means the robot went around it).
+* SR strict (SPEC): the goal reached, no hard collision, no keep-out intrusion, no timeout, and
+  the curtain passed through where the layout's route has one (``curtain_ok`` False means the
+  robot went around it). SR physical: the same without the intrusion condition. Intrusions are
+  also counted on their own: entries into keep-out zones, and trials with at least one.
 * Pooling: rates are ratios of counts summed over runs, never means of per-run rates. A rate
   whose denominator is zero is ``None`` (undefined), not 0.
 * Runtime: per stage, the median of a run's samples, then the median of those run medians.
@@ -27,105 +34,22 @@ parameter where it could reasonably go another way):
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
 
-from navpatch.shared.schemas import Action, PatchEventKind
+from navpatch.shared.schemas import PatchEventKind
+
+from .outcome import (  # noqa: F401 - re-exported: the metrics' public names live here too
+    FAILURE_KINDS,
+    EventView,
+    GroundTruthObject,
+    TrialRecord,
+)
 
 MATCH_TOLERANCE_M = 0.25
 COMMITTED_KINDS = (PatchEventKind.COMMIT, PatchEventKind.REPLACE)
-
-
-@dataclass(frozen=True)
-class GroundTruthObject:
-    """One annotated object of a run: its action, its footprint (N, 2) in the map frame, and
-    whether it was inside the camera's field of view for at least one frame of that run."""
-
-    index: int
-    category: str
-    action: Action
-    footprint: np.ndarray
-    visible: bool = True
-
-    def __post_init__(self) -> None:
-        poly = np.asarray(self.footprint, dtype=np.float64).reshape(-1, 2)
-        if poly.shape[0] == 0 or not np.isfinite(poly).all():
-            raise ValueError(f"object {self.index}: footprint needs finite (N, 2) vertices")
-        object.__setattr__(self, "footprint", poly)
-        object.__setattr__(self, "action", Action(self.action))
-
-
-@dataclass(frozen=True)
-class EventView:
-    """What the metrics read of a patch event, from a ``PatchEvent`` or its plain dict form."""
-
-    kind: PatchEventKind
-    action: Action
-    instance_id: int
-    anchor_xy: tuple[float, float]
-    stamp: float
-
-    @classmethod
-    def of(cls, event: Any) -> EventView:
-        if isinstance(event, EventView):
-            return event
-        if isinstance(event, Mapping):
-            d = event
-        else:  # a PatchEvent message
-            p = event.patch
-            d = {"kind": event.kind, "stamp": event.stamp, "action": p.action}
-            d |= {"instance_id": p.instance_id, "anchor_xy": p.anchor_xy}
-        x, y = d["anchor_xy"]
-        return cls(
-            kind=PatchEventKind(d["kind"]),
-            action=Action(d["action"]),
-            instance_id=int(d["instance_id"]),
-            anchor_xy=(float(x), float(y)),
-            stamp=float(d.get("stamp", 0.0)),
-        )
-
-
-@dataclass(frozen=True)
-class TrialRecord:
-    """What the trial runner records of one closed-loop run.
-
-    ``curtain_ok`` is None when the layout's route holds no curtain to pass; ``objects`` may carry
-    the run's ground truth (with its per-run visibility) so a list of records is self-contained.
-    ``stage_ms`` maps a stage name to that run's per-call durations in milliseconds.
-    """
-
-    layout: str
-    config: str
-    seed: int
-    reached_goal: bool
-    collided: bool = False
-    collision_with: str | None = None
-    curtain_ok: bool | None = None
-    timed_out: bool = False
-    events: Sequence[Any] = ()
-    observations_routed: int = 0
-    observations_changed: int = 0
-    stage_ms: Mapping[str, Sequence[float]] = field(default_factory=dict)
-    objects: Sequence[GroundTruthObject] = ()
-
-    @property
-    def failure(self) -> str | None:
-        """Why the run is not a success (first reason in SR's order), None when it is one."""
-        if self.collided:
-            return f"collision: {self.collision_with}" if self.collision_with else "collision"
-        if self.timed_out:
-            return "timeout"
-        if not self.reached_goal:
-            return "goal not reached"
-        if self.curtain_ok is False:
-            return "curtain avoided"
-        return None
-
-    @property
-    def success(self) -> bool:
-        return self.failure is None
 
 
 @dataclass(frozen=True)
@@ -134,8 +58,13 @@ class Counts:
 
     trials: int = 0
     success: int = 0
+    success_physical: int = 0
+    intrusions: int = 0  # keep-out entries
+    intruded: int = 0  # trials with at least one keep-out entry
     committed: int = 0
     false_commits: int = 0
+    patches: int = 0
+    false_patches: int = 0
     visible: int = 0
     missed: int = 0
     routed: int = 0
@@ -150,18 +79,23 @@ class Counts:
 
 @dataclass(frozen=True)
 class Rates:
-    """SR, FCR, MCR, PUR as fractions in [0, 1] (None when the denominator is zero)."""
+    """SR, FCR, MCR, PUR as fractions in [0, 1] (None when the denominator is zero); ``sr`` is
+    SR strict and ``fcr`` FCR per event, beside ``sr_physical`` and ``fcr_patch``."""
 
     sr: float | None
     fcr: float | None
     mcr: float | None
     pur: float | None
     counts: Counts
+    sr_physical: float | None = None
+    fcr_patch: float | None = None
 
     def as_dict(self) -> dict[str, Any]:
         return {
             "sr": self.sr,
+            "sr_physical": self.sr_physical,
             "fcr": self.fcr,
+            "fcr_patch": self.fcr_patch,
             "mcr": self.mcr,
             "pur": self.pur,
             "trials": self.counts.trials,
@@ -226,25 +160,36 @@ def trial_counts(
     bound: dict[int, int] = {}  # instance id -> object index
     covered: set[int] = set()
     committed = false_commits = 0
+    patch_of: dict[int, int] = {}  # instance id -> its current patch's number
+    n_patches, true_patches = 0, set()
     for ev in events:
         # release the instance's own object first: a REPLACE may keep it, a REVOKE frees it
         if ev.instance_id in bound:
             holder.pop(bound.pop(ev.instance_id), None)
         if ev.kind not in COMMITTED_KINDS:
+            patch_of.pop(ev.instance_id, None)  # a REVOKE ends the patch
             continue
+        if ev.kind is PatchEventKind.COMMIT or ev.instance_id not in patch_of:
+            patch_of[ev.instance_id], n_patches = n_patches, n_patches + 1
         committed += 1
         idx = match_event(ev, objs, tol, exclude=holder if one_to_one else ())
         if idx is None:
             false_commits += 1
             continue
         covered.add(idx)
+        true_patches.add(patch_of[ev.instance_id])
         holder[idx], bound[ev.instance_id] = ev.instance_id, idx
     visible = [o.index for o in objs if o.visible]
     return Counts(
         trials=1,
         success=int(record.success),
+        success_physical=int(record.success_physical),
+        intrusions=len(record.intrusions),
+        intruded=int(bool(record.intrusions)),
         committed=committed,
         false_commits=false_commits,
+        patches=n_patches,
+        false_patches=n_patches - len(true_patches),
         visible=len(visible),
         missed=sum(1 for i in visible if i not in covered),
         routed=int(record.observations_routed),
@@ -265,6 +210,8 @@ def pool(counts: Iterable[Counts]) -> Rates:
         mcr=_ratio(total.missed, total.visible),
         pur=_ratio(total.changed, total.routed),
         counts=total,
+        sr_physical=_ratio(total.success_physical, total.trials),
+        fcr_patch=_ratio(total.false_patches, total.patches),
     )
 
 

@@ -12,55 +12,29 @@ from __future__ import annotations
 import dataclasses
 import enum
 import json
-import re
-from collections.abc import Iterable, Mapping, Sequence
+import subprocess
+import sys
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from .failure_chain import summarise
 from .metrics import MATCH_TOLERANCE_M, TrialRecord, pool, runtime_medians, trial_counts
-
-# SPEC "Evaluation": the paper's Table of layouts (navpatch only) and its ablation table.
-PAPER_LAYOUTS: dict[str, dict[str, float]] = {
-    "Mixed-A": {"trials": 10, "sr": 0.700, "fcr": 0.422, "mcr": 0.350, "pur": 0.081},
-    "Mixed-B": {"trials": 10, "sr": 0.700, "fcr": 0.373, "mcr": 0.347, "pur": 0.085},
-    "ADD-focused": {"trials": 10, "sr": 1.000, "fcr": 0.473, "mcr": 0.033, "pur": 0.078},
-    "REMOVE-focused": {"trials": 10, "sr": 1.000, "fcr": 0.273, "mcr": 0.200, "pur": 0.017},
-    "EXTEND-focused": {"trials": 10, "sr": 0.900, "fcr": 0.385, "mcr": 0.200, "pur": 0.054},
-}
-PAPER_CONFIGS: dict[str, dict[str, float]] = {
-    "frame-wise": {"trials": 50, "sr": 0.700, "fcr": 0.684, "mcr": 0.224, "pur": 0.954},
-    "quality-only": {"trials": 50, "sr": 0.660, "fcr": 0.646, "mcr": 0.241, "pur": 0.886},
-    "temporal-only": {"trials": 50, "sr": 0.540, "fcr": 0.541, "mcr": 0.276, "pur": 0.059},
-    "navpatch": {"trials": 50, "sr": 0.860, "fcr": 0.407, "mcr": 0.249, "pur": 0.069},
-}
-PAPER_RUNTIME_MS = {"vlm": 1801.0, "grounding": 131.1, "detection_to_commit": 101.9}
-PAPER_LAYOUT_CONFIG = "navpatch"  # the configuration the paper's per-layout table reports
-RATES = ("sr", "fcr", "mcr", "pur")
-RATE_COUNTS = {  # rate -> (numerator, denominator) in Counts
-    "sr": ("success", "trials"),
-    "fcr": ("false_commits", "committed"),
-    "mcr": ("missed", "visible"),
-    "pur": ("changed", "routed"),
-}
-
-
-def layout_key(name: str) -> str:
-    """Spelling-free layout name ("Mixed-A", "mixed_a" and "mixed-a" all give "mixeda")."""
-    return re.sub(r"[^a-z0-9]", "", name.lower())
-
-
-def paper_layout(name: str) -> dict[str, float] | None:
-    """The paper's row for one of our layouts, matched by ``layout_key``."""
-    return next((v for k, v in PAPER_LAYOUTS.items() if layout_key(k) == layout_key(name)), None)
-
-
-def _ordered(names: Iterable[str], reference: Iterable[str]) -> list[str]:
-    """Names in the paper's order first (matched by ``layout_key``), then the rest sorted."""
-    names = sorted(set(names))
-    order = {layout_key(r): i for i, r in enumerate(reference)}
-    return sorted(names, key=lambda n: (order.get(layout_key(n), len(order)), n))
+from .paper import (  # noqa: F401 - re-exported: the report's public names live here too
+    DRAWN_STAGES,
+    PAPER_CONFIGS,
+    PAPER_LAYOUT_CONFIG,
+    PAPER_LAYOUTS,
+    PAPER_RUNTIME_MS,
+    RATE_COUNTS,
+    RATES,
+    _ordered,
+    layout_key,
+    paper_layout,
+)
+from .report_md import render_markdown
 
 
 def _jsonable(x: Any) -> Any:
@@ -82,6 +56,31 @@ def _jsonable(x: Any) -> Any:
     if isinstance(x, Path):
         return str(x)
     return x
+
+
+def provenance(cwd: str | Path | None = None) -> dict[str, Any]:
+    """What produced a results file: ``git_commit`` (``git rev-parse --short HEAD``, with
+    "-dirty" when tracked files differ from it; None without git) and ``command`` (the command
+    line, ``sys.argv`` joined)."""
+    where = Path(cwd) if cwd is not None else Path(__file__).resolve().parent
+    commit = None
+    try:
+        run = {"cwd": where, "capture_output": True, "text": True, "timeout": 10}
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], check=True, **run)
+        commit = head.stdout.strip() or None
+        if commit and subprocess.run(["git", "diff", "--quiet", "HEAD"], **run).returncode:
+            commit += "-dirty"
+    except (OSError, subprocess.SubprocessError):
+        commit = None
+    return {"git_commit": commit, "command": " ".join(sys.argv)}
+
+
+def _chains(records: Sequence[TrialRecord]) -> dict[str, Any]:
+    """``failure_chain.summarise`` over the failed records, and how many failed without a chain
+    (a crashed trial, or a record from before chains)."""
+    failed = [r for r in records if not r.success]
+    missing = sum(1 for r in failed if not r.chain)
+    return summarise([r.chain for r in failed]) | {"failed_without_chain": missing}
 
 
 def build_report(
@@ -116,97 +115,27 @@ def build_report(
             "runtime_ms": PAPER_RUNTIME_MS,
         },
         "runtime_ms": {n: runtime_medians(r for r in records if r.config == n) for n in configs},
+        "runtime_drawn": list(DRAWN_STAGES),
         "metrics": {"match_tolerance_m": tol, "one_to_one": one_to_one, "pooled": True},
+        "failure_chains": {
+            n: summarise([r.chain for r in records if r.config == n and not r.success])
+            | {
+                "failed_without_chain": sum(
+                    1 for r in records if r.config == n and not r.success and not r.chain
+                )
+            }
+            for n in configs
+        },
         "runs": [
             {"layout": r.layout, "config": r.config, "seed": r.seed, "failure": r.failure}
+            | {"failure_physical": r.failure_physical, "failure_kind": r.failure_kind}
+            | {"intrusions": _jsonable(list(r.intrusions)), "chain": _jsonable(r.chain)}
             | {"counts": c.as_dict()}
             for r, c in zip(records, counts, strict=True)
         ],
         "config": _jsonable(config) if config is not None else {},
         "error_models": _jsonable(error_models) if error_models is not None else {},
     }
-
-
-# markdown ---------------------------------------------------------------------------------
-
-
-def _pct(v: float | None) -> str:
-    return "n/a" if v is None else f"{100.0 * v:.1f} %"
-
-
-def _ours(entry: Mapping[str, Any], rate: str) -> str:
-    """ "72.0 % (36/50)": our rate and the pooled counts it comes from."""
-    num, den = RATE_COUNTS[rate]
-    c = entry["counts"]
-    return f"{_pct(entry[rate])} ({c[num]}/{c[den]})"
-
-
-def _table(
-    label: str, rows: list[tuple[str, Mapping[str, Any], Mapping[str, Any] | None]]
-) -> list[str]:
-    """Rows of (label, our entry, paper entry or None): ours and the paper's side by side."""
-    head = [label, "trials"] + [f"{r.upper()} {w}" for r in RATES for w in ("ours", "paper")]
-    out = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
-    for label, ours, paper in rows:
-        cells = [
-            label,
-            f"{ours['trials']} ({paper['trials']:.0f})" if paper else f"{ours['trials']}",
-        ]
-        for r in RATES:
-            cells += [_ours(ours, r), _pct(paper[r]) if paper else "-"]
-        out.append("| " + " | ".join(cells) + " |")
-    return out
-
-
-def render_markdown(report: Mapping[str, Any]) -> str:
-    """``ablation.md`` from the report dict: ablation, per layout, runtime."""
-    paper = report["paper"]
-    lines = [
-        "# NavPatch ablation: simulation beside the paper",
-        "",
-        "Ours: rate (numerator/denominator) from counts pooled over runs; paper: SPEC's tables. "
-        "Trials: ours (paper). SR = successes/trials, FCR = false commits/committed, "
-        "MCR = missed/visible objects, PUR = changed/routed observations. "
-        f"Matching tolerance {report['metrics']['match_tolerance_m']} m, "
-        f"one to one: {report['metrics']['one_to_one']}.",
-        "",
-        "## Configurations (all layouts pooled)",
-        "",
-    ]
-    rows = [(n, e, paper["configs"].get(n)) for n, e in report["configs"].items()]
-    lines += _table("configuration", rows)
-    lines += ["", f"## Per layout, {PAPER_LAYOUT_CONFIG} (the paper's layout table)", ""]
-    rows = [
-        (lay, by_cfg[PAPER_LAYOUT_CONFIG], paper_layout(lay))
-        for lay, by_cfg in report["per_layout"].items()
-        if PAPER_LAYOUT_CONFIG in by_cfg
-    ]
-    if PAPER_LAYOUT_CONFIG in report["configs"]:
-        rows.append(
-            ("overall", report["configs"][PAPER_LAYOUT_CONFIG], PAPER_CONFIGS[PAPER_LAYOUT_CONFIG])
-        )
-    lines += _table("layout", rows)
-    lines += ["", "## Per layout and configuration", ""]
-    rows = []
-    for lay, by_cfg in report["per_layout"].items():
-        for n, e in by_cfg.items():
-            ref = paper_layout(lay) if n == PAPER_LAYOUT_CONFIG else None
-            rows.append((f"{lay} / {n}", e, ref))
-    lines += _table("layout / configuration", rows)
-    lines += ["", "## Runtime (ms: median per run, then median across runs)", ""]
-    configs = list(report["runtime_ms"])
-    stages = sorted(
-        {s for v in report["runtime_ms"].values() for s in v} | set(paper["runtime_ms"])
-    )
-    lines += ["| stage | " + " | ".join([*configs, "paper"]) + " |"]
-    lines += ["|" + " --- |" * (len(configs) + 2)]
-    for s in stages:
-        vals = [report["runtime_ms"][n].get(s) for n in configs] + [paper["runtime_ms"].get(s)]
-        lines.append(
-            f"| {s} | " + " | ".join("-" if v is None else f"{v:.1f}" for v in vals) + " |"
-        )
-    lines += ["", "Effective configuration and error models: see `ablation.json`.", ""]
-    return "\n".join(lines)
 
 
 def write_report(
@@ -224,6 +153,7 @@ def write_report(
     report = build_report(
         records, config=config, error_models=error_models, tol=tol, one_to_one=one_to_one
     )
+    report["provenance"] = provenance()
     json_path, md_path = out / "ablation.json", out / "ablation.md"
     json_path.write_text(json.dumps(report, indent=2) + "\n")
     md_path.write_text(render_markdown(report))

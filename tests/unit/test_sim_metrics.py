@@ -251,7 +251,7 @@ def test_report_json_keys_and_paper_tables(tmp_path):
     )
     report = json.loads(json_path.read_text())
     nav = report["configs"]["navpatch"]
-    assert set(nav) == {"sr", "fcr", "mcr", "pur", "trials", "counts"}
+    assert set(nav) == {"sr", "sr_physical", "fcr", "fcr_patch", "mcr", "pur", "trials", "counts"}
     # navpatch: Mixed-A 2 correct commits + success; add_focused 1 false commit, both missed
     assert (nav["trials"], nav["sr"], nav["fcr"], nav["mcr"]) == (2, 0.5, 1 / 3, 0.5)
     assert nav["pur"] == pytest.approx(6 / 20)
@@ -273,11 +273,49 @@ def test_report_markdown_shows_ours_beside_the_paper():
     md = render_markdown(build_report(_records()))
     for figure in ("86.0 %", "40.7 %", "24.9 %", "6.9 %", "68.4 %", "95.4 %", "42.2 %"):
         assert figure in md
-    assert "| navpatch | 2 (50) | 50.0 % (1/2) | 86.0 % |" in md
+    # SR strict ours, paper; SR physical ours; FCR per event ours, paper; FCR per patch ours
+    assert "| navpatch | 2 (50) | 50.0 % (1/2) | 86.0 % | 50.0 % (1/2) | 33.3 % (1/3) |" in md
     # "add_focused" is the paper's ADD-focused layout: its navpatch row shows the paper's 47.3 %
-    assert "| add_focused | 1 (10) | 0.0 % (0/1) | 100.0 % | 100.0 % (1/1) | 47.3 % |" in md
+    row = "| add_focused | 1 (10) | 0.0 % (0/1) | 100.0 % | 0.0 % (0/1) | 100.0 % (1/1) | 47.3 % |"
+    assert row in md
     assert "| overall |" in md
-    # runtime: our stage beside the paper's stage of the same name; paper-only stages too
-    assert "| grounding | 120.0 | 120.0 | 131.1 |" in md
-    assert "| vlm | - | - | 1801.0 |" in md
+    # runtime: our stage beside the paper's stage of the same name; paper-only stages too; the
+    # simulated models' latencies are drawn, not measured, and say so
+    assert "| grounding (drawn) | 120.0 | 120.0 | 131.1 |" in md
+    assert "| vlm (drawn) | - | - | 1801.0 |" in md
     assert set(PAPER_CONFIGS) == {"frame-wise", "quality-only", "temporal-only", "navpatch"}
+
+
+def test_fcr_per_patch_beside_fcr_per_event():
+    objects = [obj(0, "ADD", 2.0), obj(1, "EXTEND", 5.0)]
+    events = [
+        ev("COMMIT", "ADD", 1, 2.1, stamp=1.0),  # patch A: inside object 0, correct
+        ev("REPLACE", "ADD", 1, 3.0, stamp=2.0),  # A drifts 0.8 m off: a false event
+        ev("REPLACE", "ADD", 1, 3.1, stamp=3.0),  # still off: a false event
+        ev("COMMIT", "ADD", 2, 8.0, stamp=4.0),  # patch B: nothing near, false
+        ev("REPLACE", "ADD", 2, 8.1, stamp=5.0),  # B again, false
+        ev("REVOKE", "ADD", 2, 8.1, stamp=6.0),  # B ends
+        ev("COMMIT", "EXTEND", 2, 5.0, stamp=7.0),  # the same instance again: patch C, correct
+        ev("REPLACE", "EXTEND", 3, 9.0, stamp=8.0),  # no COMMIT seen: patch D, false
+    ]
+    c = trial_counts(record(events, objects))
+    # per event: 7 committed (every COMMIT and REPLACE), false: the two drifts, B twice, D
+    assert (c.committed, c.false_commits) == (7, 5)
+    # per patch: A (one version matched), B (none), C (matched), D (none)
+    assert (c.patches, c.false_patches) == (4, 2)
+    rates = pool([c])
+    assert rates.fcr == pytest.approx(5 / 7) and rates.fcr_patch == 0.5
+
+
+def test_fcr_per_patch_keeps_the_one_to_one_binding():
+    # instance 2 duplicates the object instance 1 holds: every version of it is false
+    objects = [obj(0, "ADD", 2.0)]
+    events = [
+        ev("COMMIT", "ADD", 1, 2.0, stamp=1.0),
+        ev("COMMIT", "ADD", 2, 2.1, stamp=2.0),
+        ev("REPLACE", "ADD", 2, 2.05, stamp=3.0),
+    ]
+    c = trial_counts(record(events, objects))
+    assert (c.patches, c.false_patches, c.committed, c.false_commits) == (2, 1, 3, 2)
+    loose = trial_counts(record(events, objects), one_to_one=False)
+    assert (loose.patches, loose.false_patches) == (2, 0)
