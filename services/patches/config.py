@@ -63,6 +63,22 @@ class PatchConfig(BaseModel):
     replace_iou: float = Field(
         0.35, ge=0, le=1, description="substantially different when IoU < this (paper)"
     )
+    confirm_agreeing_only: bool = Field(
+        True,
+        description="a COMMIT or REPLACE is confirmed by the window samples that agree with the "
+        "newest one (IoU > 0 or centroid distance < replace_centroid_m), E and cell support over "
+        "those only (ours)",
+    )
+    truncated_never_shrinks: bool = Field(
+        True,
+        description="a replacement confirmed with a border-truncated view (n_int_px < n_tot_px) "
+        "writes its union with the patch: the patch never loses cells to a partial view (ours)",
+    )
+    remove_replace_keeps_cells: bool = Field(
+        True,
+        description="a REMOVE patch whose confirmed replacement overlaps it (IoU > 0) is "
+        "replaced by their union; only a disjoint one (the object moved) replaces it (ours)",
+    )
     lifetime_s: float = Field(
         20.0, gt=0, description="s; REVOKE a patch this long after its last valid update (paper)"
     )

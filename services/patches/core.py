@@ -38,6 +38,7 @@ from navpatch.shared.schemas import PatchEventKind
 
 from .association import Query, Reference, associate
 from .config import TOLERANCE, PatchConfig
+from .confirm import is_truncated
 from .evidence import Sample
 from .strategies import Intake, IntakeKind, make_strategy
 from .track import PatchState, Track
@@ -216,7 +217,8 @@ class PatchCore:
         track.action, track.mode, track.extent = obs.action, obs.mode, obs.extent
         track.last_region, track.last_accepted_at = intake.region, stamp
         anchor = None if obs.anchor_xy is None else tuple(map(float, obs.anchor_xy))
-        change = self.strategy.advance(track, Sample(stamp, intake.region, intake.weight, anchor))
+        sample = Sample(stamp, intake.region, intake.weight, anchor, is_truncated(obs))
+        change = self.strategy.advance(track, sample)
 
         expires_at = stamp + self.config.lifetime_s
         if track.patch is not None:  # every valid update refreshes the lifetime

@@ -4,7 +4,8 @@ Paper (cross frame patch maintenance): the accepted regions of an instance are k
 window with at least 0.20 s between evidence samples; their evidence is ``E = sum of q``; per
 cell, the q of the window regions containing it are summed and well supported cells are kept
 (ours: support >= 0.5 * E, ``cell_support_ratio``). The kept cells are the region to COMMIT, or
-to REPLACE with, once ``E >= E_min``.
+to REPLACE with, once ``E >= E_min``; which samples of the window count for that is ``confirm``'s
+decision (ours: those agreeing with the newest one).
 
 Windows are immutable values: ``offer`` returns a new window, so the strategy owns no hidden
 state, and a window has a plain-data form for snapshots. Time is the sensor stamp of the samples.
@@ -26,12 +27,14 @@ from .config import TOLERANCE
 
 @dataclass(frozen=True)
 class Sample:
-    """One evidence sample: the accepted region at ``stamp``, its weight q and its anchor."""
+    """One evidence sample: the accepted region at ``stamp``, its weight q and its anchor;
+    ``truncated`` when the view was cut by the image border (see ``confirm``)."""
 
     stamp: float
     region: Region
     q: float
     anchor_xy: tuple[float, float] | None = None
+    truncated: bool = False
 
 
 @dataclass(frozen=True)
@@ -127,12 +130,15 @@ def window_to_data(window: EvidenceWindow) -> list[dict[str, Any]]:
             "region": region_to_data(s.region),
             "q": s.q,
             "anchor_xy": None if s.anchor_xy is None else list(s.anchor_xy),
+            "truncated": s.truncated,
         }
         for s in window.samples
     ]
 
 
 def window_from_data(data: list[dict[str, Any]]) -> EvidenceWindow:
+    """Inverse of ``window_to_data``; samples of older snapshots, without ``truncated``, load
+    as not truncated."""
     return EvidenceWindow(
         tuple(
             Sample(
@@ -140,6 +146,7 @@ def window_from_data(data: list[dict[str, Any]]) -> EvidenceWindow:
                 region_from_data(s["region"]),
                 s["q"],
                 None if s["anchor_xy"] is None else tuple(s["anchor_xy"]),
+                bool(s.get("truncated", False)),
             )
             for s in data
         )

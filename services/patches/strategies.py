@@ -10,7 +10,10 @@ A strategy answers two questions, and nothing else:
 * ``advance``: given an accepted sample routed to an instance, whether its patch is committed
   or replaced now. Frame-wise maintenance writes every changed region at once; temporal
   maintenance accumulates evidence, holds the patch against small changes and replaces it only
-  when a substantially different region is confirmed by its own evidence window.
+  when a substantially different region is confirmed by its own evidence window; which samples
+  confirm, and what a confirmed replacement writes, is ``confirm``'s (agreeing samples only, a
+  border-truncated view never shrinks a patch, a REMOVE patch keeps its cells while its object
+  is still there).
 
 Association, lifetime and events are the shared back end (``core``), as in the paper: "all four
 configurations share the same visual semantic front end ... and navigation back end".
@@ -28,7 +31,8 @@ from navpatch.shared.messages import InstanceObservation, RegionMsg
 from navpatch.shared.schemas import PatchEventKind
 
 from .config import TOLERANCE, PatchConfig
-from .evidence import EvidenceWindow, Sample, offer, supported_region, weighted_anchor
+from .confirm import confirm, replacement
+from .evidence import EvidenceWindow, Sample, weighted_anchor
 from .track import Track
 
 
@@ -102,13 +106,17 @@ class UpdateStrategy(ABC):
 
 
 class _Unfiltered(UpdateStrategy, ABC):
-    """No quality filter: every observation with a region counts, with weight 1.0."""
+    """No quality filter: every observation with a region counts, with one fixed weight."""
+
+    def weight(self) -> float:
+        """The fixed evidence weight of every observation (1.0 unless a strategy says else)."""
+        return 1.0
 
     def intake(self, obs: InstanceObservation) -> Intake:
         region = usable_region(obs.candidate_region) or usable_region(obs.region)
         if region is None:
             return IGNORED
-        return Intake(IntakeKind.ACCEPTED, region, 1.0)
+        return Intake(IntakeKind.ACCEPTED, region, self.weight())
 
 
 class _QualityFiltered(UpdateStrategy, ABC):
@@ -144,40 +152,30 @@ class _TemporalMaintenance(UpdateStrategy, ABC):
     """Evidence accumulation, hold and replace (paper: cross frame patch maintenance).
 
     A hold does not clear a pending replacement window (ours): its samples leave only by
-    sliding out, so different regions seen within one window length still add up.
+    sliding out, so different regions seen within one window length still add up. Neither does
+    a confirmed replacement that writes nothing (``confirm.replacement``: a union with the
+    patch that adds no cell).
     """
-
-    def _confirm(
-        self, window: EvidenceWindow, sample: Sample
-    ) -> tuple[EvidenceWindow, Region | None]:
-        """Offer the sample; also the confirmed region once the window's E reaches E_min.
-
-        A confirmed region needs at least one cell with support >= ratio * E; regions that
-        disagree too much (for instance three disjoint ones) confirm nothing yet.
-        """
-        cfg = self.config
-        window, taken = offer(window, sample, cfg.evidence_window_s, cfg.evidence_spacing_s)
-        if not taken or window.evidence < cfg.commit_evidence - TOLERANCE:
-            return window, None
-        region = supported_region(window, cfg.cell_support_ratio)
-        return window, (None if region.is_empty else region)
 
     def advance(self, track: Track, sample: Sample) -> Change | None:
         if track.patch is None:
-            track.window, region = self._confirm(track.window, sample)
-            if region is None:
+            track.window, found = confirm(track.window, sample, self.config)
+            if found is None:
                 return None
-            anchor = weighted_anchor(track.window.samples, region)
             track.window = EvidenceWindow()
-            return Change(PatchEventKind.COMMIT, region, anchor, "evidence_confirmed")
+            return Change(
+                PatchEventKind.COMMIT, found.region, found.anchor_xy, "evidence_confirmed"
+            )
         if not substantially_different(sample.region, track.patch.region, self.config):
             return None  # hold: the patch is kept, the caller refreshes its lifetime
-        track.replacement, region = self._confirm(track.replacement, sample)
-        if region is None:
+        track.replacement, found = confirm(track.replacement, sample, self.config)
+        if found is None:
             return None
-        anchor = weighted_anchor(track.replacement.samples, region)
+        written = replacement(found, track.patch, track.action, self.config)
+        if written is None:
+            return None  # hold: the confirmed union is the patch itself
         track.replacement = EvidenceWindow()
-        return Change(PatchEventKind.REPLACE, region, anchor, "replacement_confirmed")
+        return Change(PatchEventKind.REPLACE, *written)
 
 
 class FrameWise(_Unfiltered, _FrameWiseMaintenance):

@@ -13,8 +13,13 @@ from hypothesis import strategies as st
 from navpatch.services.patches.config import STRATEGY_NAMES, PatchConfig
 from navpatch.services.patches.core import PatchCore
 from navpatch.shared.grid import Region
-from navpatch.shared.messages import InstanceObservation, ObservationSet, RegionMsg
-from navpatch.shared.schemas import Action, PatchEventKind
+from navpatch.shared.messages import (
+    InstanceObservation,
+    ModalityObservation,
+    ObservationSet,
+    RegionMsg,
+)
+from navpatch.shared.schemas import Action, Modality, PatchEventKind
 
 RES = 0.05
 QUALITY_FILTERED = {"quality-only", "navpatch"}
@@ -25,15 +30,34 @@ def box(i0: int, j0: int, w: int = 6, h: int = 6) -> Region:
     return Region.from_cells(np.stack([ii.ravel(), jj.ravel()], axis=1), RES)
 
 
-def obs(region: Region, q: float, admitted: bool, category: str = "cone") -> InstanceObservation:
+def obs(
+    region: Region,
+    q: float,
+    admitted: bool,
+    category: str = "cone",
+    action: Action = Action.ADD,
+    truncated: bool = False,
+) -> InstanceObservation:
     msg = RegionMsg.from_region(region)
+    border = ModalityObservation(
+        modality=Modality.DEPTH,
+        n_tot_px=50,
+        n_int_px=40,
+        n_cand=16,
+        n_clu=16,
+        q_bnd=0.8,
+        q_pts=1.0,
+        q_clu=1.0,
+        q=q,
+        passed=admitted,
+    )
     return InstanceObservation(
         detection_index=0,
         category=category,
         phrase=category,
-        action=Action.ADD,
+        action=action,
         score=0.9,
-        modalities=[],
+        modalities=[border] if truncated else [],
         admitted=admitted,
         region=msg if admitted else None,
         candidate_region=msg,
@@ -132,3 +156,49 @@ def test_instance_ids_are_stable_and_pur_counters_consistent(strategy, steps):
         assert c.observations_changed == c.commits + c.replaces
         rejected = c.quality_rejected_associated + c.quality_rejected_unmatched
         assert c.observations_routed + c.observations_ignored + rejected == seen
+
+
+# one object seen with jitter and varying size: a block of 3..8 cells a side shifted by up to
+# 2 cells always holds the cell (2, 2), so every observation overlaps the live instance.
+sized_step = st.tuples(
+    st.integers(20, 60),  # stamp increment, centiseconds
+    st.integers(-2, 0),
+    st.integers(-2, 0),
+    st.integers(5, 8),
+    st.integers(5, 8),
+    st.floats(0.4, 1.0),
+    st.booleans(),  # truncated
+)
+
+
+def _replacements(strategy: str, action: Action, steps, all_truncated: bool):
+    """(previous patch, new patch) regions of every REPLACE of one random sequence."""
+    core = PatchCore(PatchConfig(strategy=strategy))
+    t_cs, out = 0, []
+    for dt, i, j, w, h, q, trunc in steps:
+        t_cs += dt
+        before = {p.instance_id: p.region.to_region() for p in core.active_patches()}
+        o = obs(box(i, j, w, h), q, True, action=action, truncated=all_truncated or trunc)
+        events, _ = core.update(frame(t_cs / 100, [o]))
+        for e in events:
+            if e.kind is PatchEventKind.REPLACE:
+                out.append((before[e.patch.instance_id], e.patch.region.to_region()))
+    return out
+
+
+@settings(deadline=None, max_examples=60)
+@given(st.sampled_from(["temporal-only", "navpatch"]), st.lists(sized_step, max_size=40))
+def test_truncated_views_never_shrink_a_patch(strategy, steps):
+    replaced = _replacements(strategy, Action.ADD, steps, all_truncated=True)
+    for old, new in replaced:
+        assert old.intersection(new).same_cells(old) and len(new) > len(old)
+    event("grown" if replaced else "never replaced")
+
+
+@settings(deadline=None, max_examples=60)
+@given(st.sampled_from(["temporal-only", "navpatch"]), st.lists(sized_step, max_size=40))
+def test_remove_patch_keeps_its_cells_or_moves_away(strategy, steps):
+    for old, new in _replacements(strategy, Action.REMOVE, steps, all_truncated=False):
+        kept = old.intersection(new).same_cells(old)
+        assert (kept and len(new) > len(old)) or old.intersection(new).is_empty
+        event("grown" if kept else "moved")

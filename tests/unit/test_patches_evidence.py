@@ -134,14 +134,21 @@ def test_weighted_anchor_falls_back_to_region_centroid():
 
 def test_window_plain_data_round_trip():
     window = EvidenceWindow(
-        (Sample(0.0, box(-3, 2, 3, 2), 0.6, (1.0, -2.0)), Sample(0.25, box(0, 0, 1, 1), 0.4))
+        (
+            Sample(0.0, box(-3, 2, 3, 2), 0.6, (1.0, -2.0), truncated=True),
+            Sample(0.25, box(0, 0, 1, 1), 0.4),
+        )
     )
     data = json.loads(json.dumps(window_to_data(window)))
     back = window_from_data(data)
-    assert [(s.stamp, s.q, s.anchor_xy) for s in back.samples] == [
-        (0.0, 0.6, (1.0, -2.0)),
-        (0.25, 0.4, None),
+    assert [(s.stamp, s.q, s.anchor_xy, s.truncated) for s in back.samples] == [
+        (0.0, 0.6, (1.0, -2.0), True),
+        (0.25, 0.4, None, False),
     ]
     for a, b in zip(window.samples, back.samples, strict=True):
         assert a.region.same_cells(b.region)
+    # a snapshot written before samples had the flag loads as not truncated
+    for s in data:
+        del s["truncated"]
+    assert [s.truncated for s in window_from_data(data).samples] == [False, False]
     assert region_from_data(region_to_data(box(-7, -9, 4, 3))).same_cells(box(-7, -9, 4, 3))
