@@ -79,6 +79,14 @@ class PatchConfig(BaseModel):
         description="a REMOVE patch whose confirmed replacement overlaps it (IoU > 0) is "
         "replaced by their union; only a disjoint one (the object moved) replaces it (ours)",
     )
+    temporal_only_weight: float = Field(
+        0.5,
+        gt=0,
+        le=1,
+        description="fixed evidence weight of every temporal-only observation: with E_min 1.0, "
+        "0.5 needs two agreeing samples to commit or replace (ours; SPEC's literal 1.0 commits on "
+        "the first observation)",
+    )
     lifetime_s: float = Field(
         20.0, gt=0, description="s; REVOKE a patch this long after its last valid update (paper)"
     )

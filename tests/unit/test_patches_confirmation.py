@@ -239,6 +239,7 @@ def test_truncated_flag_survives_a_snapshot():
         "confirm_agreeing_only",
         "truncated_never_shrinks",
         "remove_replace_keeps_cells",
+        "temporal_only_weight",
     ):
         del data["config"][key]
     old = PatchCore.restore(data)

@@ -296,16 +296,31 @@ def test_quality_only_ignores_non_admitted_and_uses_admitted_region():
     assert core.counters.quality_rejected_associated == 1
 
 
-def test_temporal_only_commits_on_first_observation():
-    # SPEC's consequence: weight 1.0 and E_min 1.0 -> E >= 1 after one sample, so temporal-only
-    # commits at the first observation (any q, admitted or not); unlike frame-wise it holds
-    # small changes, and a substantially different region replaces after one sample.
+def test_temporal_only_needs_two_agreeing_frames():
+    # temporal_only_weight 0.5 (ours), E_min 1.0: every observation weighs 0.5 (any q, admitted
+    # or not), so a COMMIT needs two samples >= 0.20 s apart. 0.0: E 0.5. 0.1: too close, not a
+    # sample. 0.3: box(1, 0) overlaps R -> E 1.0 -> COMMIT; support 1.0 on the 90 shared cells and
+    # 0.5 = 0.5 * E on the 10 + 10 others -> all 110 cells (i 0..10). 0.6: box(8, 0) against
+    # i 0..10: IoU 30 / 180 = 0.17 < 0.35 -> replacement window E 0.5; 0.9: E 1.0 -> REPLACE.
     core = PatchCore(PatchConfig(strategy="temporal-only"))
     f = [
         frame(0.0, obs(R, 0.1, admitted=False)),
-        frame(0.3, obs(box(1, 0))),  # hold
-        frame(0.6, obs(box(8, 0))),  # moved 0.4 m -> REPLACE after one sample
+        frame(0.1, obs(R)),
+        frame(0.3, obs(box(1, 0))),
+        frame(0.6, obs(box(8, 0))),
+        frame(0.9, obs(box(8, 0))),
     ]
+    assert run(core, *f) == [(COMMIT, 1, 0, 0.3), (REPLACE, 1, 1, 0.9)]
+    assert region_of(core.active_patches()[0]).same_cells(box(8, 0))
+    # the hold works as before: a one-cell shift of the patch changes nothing
+    assert run(core, frame(1.2, obs(box(9, 0))), frame(1.5, obs(box(9, 0)))) == []
+
+
+def test_temporal_only_weight_one_commits_on_first_observation():
+    # temporal_only_weight 1.0 is SPEC's literal reading: one sample reaches E_min 1.0
+    core = PatchCore(PatchConfig(strategy="temporal-only", temporal_only_weight=1.0))
+    f = [frame(0.0, obs(R, 0.1, admitted=False)), frame(0.3, obs(box(1, 0)))]
+    f += [frame(0.6, obs(box(8, 0)))]
     assert run(core, *f) == [(COMMIT, 1, 0, 0.0), (REPLACE, 1, 1, 0.6)]
 
 
