@@ -36,12 +36,12 @@ def _split(text: str | None) -> list[str] | None:
 
 def _rates_table(title: str, rows: dict[str, dict]) -> Table:
     table = Table(title=title)
-    for col in ("configuration", "trials", "SR", "FCR", "MCR", "PUR"):
+    cols = ("configuration", "trials", "SR strict", "SR phys.", "FCR/event", "FCR/patch")
+    for col in (*cols, "MCR", "PUR"):
         table.add_column(col, justify="left" if col == "configuration" else "right")
+    keys = ("sr", "sr_physical", "fcr", "fcr_patch", "mcr", "pur")
     for name, r in rows.items():
-        rates = [
-            "-" if r[k] is None else f"{100 * r[k]:.1f} %" for k in ("sr", "fcr", "mcr", "pur")
-        ]
+        rates = ["-" if r.get(k) is None else f"{100 * r[k]:.1f} %" for k in keys]
         table.add_row(name, str(r.get("trials", "")), *rates)
     return table
 
@@ -163,12 +163,19 @@ def sim_demo(
     table = Table(title=f"{report['layout']} over {transport} ({report['wall_time_s']:.0f} s)")
     table.add_column("outcome")
     table.add_column("value", justify="right")
-    rates, rate_keys = report["rates"], ("sr", "fcr", "mcr", "pur")
+    rates, rate_keys = report["rates"], ("sr", "sr_physical", "fcr", "fcr_patch", "mcr", "pur")
     rows = {
         "success": report["success"],
         "failure": report["failure"] or "-",
+        "failure (physical)": report["failure_physical"] or "-",
+        "start hold": f"{report['start_hold_s']:.1f} s",
         "sim time": f"{report['sim_time_s']:.1f} s",
-        **{k.upper(): "-" if rates[k] is None else f"{100 * rates[k]:.1f} %" for k in rate_keys},
+        **{
+            k.upper().replace("_PHYSICAL", " physical").replace("_PATCH", " per patch"): "-"
+            if rates.get(k) is None
+            else f"{100 * rates[k]:.1f} %"
+            for k in rate_keys
+        },
         "patch events": len(report["events"]),
     }
     for key, value in rows.items():

@@ -3,14 +3,19 @@
 Runs one trial (``navpatch.sim.trial``, services in process or as processes over Zenoh) with a
 progress display, then writes into the output folder:
 
-* ``report.json``: the outcome (success, collision, curtain passage, timeout), the trial's counts
-  and rates (``sim.metrics``: ``trial_counts`` pooled over this one run), the runtime medians per
-  stage and per service, and the patch events;
+* ``report.json``: the outcome (success by SR strict and SR physical, hard collision, keep-out
+  intrusions, curtain passage, timeout, the start hold), the failure chain of a failed trial
+  (``sim.failure_chain``: blocking patches, the touched object's patch state, patch labels), the
+  trial's counts and rates (``sim.metrics``: ``trial_counts`` pooled over this one run), the
+  runtime medians per stage (the simulated models' drawn latencies named as drawn) and per
+  service, the patch events, and the provenance (commit and command line);
 * ``map.png``: the final corrected costmap with the active patches coloured by action (as
   ``navpatch replay`` draws them: ADD red, REMOVE green, EXTEND orange), the ground-truth
   objects' footprints and keep-out zones outlined, the robot's path, start and goal; beside it a
   panel with the newest camera frame in which the detector found something, its instances'
-  masks and boxes drawn in their action's colour (like the paper's Fig. 4).
+  masks and boxes drawn in their action's colour (like the paper's Fig. 4). A failed trial's
+  chain is drawn too: each blocking patch's anchor ringed and labelled, each touched object
+  outlined in red, and the chain's lines in the legend.
 """
 
 from __future__ import annotations
@@ -30,13 +35,16 @@ from navpatch.shared.grid import GridSpec
 from navpatch.shared.messages import Detections, RgbImage
 
 from .collision import Disc
+from .failure_chain import describe
 from .layout import load_layout
 from .metrics import pool, run_medians, trial_counts
+from .report import DRAWN_STAGES, provenance
 from .robot import Robot
 from .trial import TrialResult, TrialSpec, run_trial
 from .world import SimWorld
 
 KEEPOUT_BGR = (200, 0, 200)
+CHAIN_BGR = (0, 0, 230)
 PATH_BGR = (200, 90, 0)
 DISTRACTOR_BGR = (120, 120, 120)
 FONT = cv2.FONT_HERSHEY_SIMPLEX
@@ -84,11 +92,19 @@ def demo_report(result: TrialResult, layout: str, seed: int) -> dict[str, Any]:
         "transport": result.extras.get("transport"),
         "success": rec.success,
         "failure": rec.failure,
+        "success_physical": rec.success_physical,
+        "failure_physical": rec.failure_physical,
+        "failure_kind": rec.failure_kind,
         "reached_goal": rec.reached_goal,
         "collision": rec.collided,
         "collision_with": rec.collision_with,
+        "intrusions": list(rec.intrusions),
         "curtain_passed": rec.curtain_ok,
         "timeout": rec.timed_out,
+        "no_path_at_end": rec.no_path,
+        "ended_by": rec.ended_by,
+        "start_hold_s": result.extras.get("start_hold_s"),
+        "failure_chain": rec.chain,
         "sim_time_s": result.sim_time_s,
         "wall_time_s": result.wall_time_s,
         "frames": result.extras.get("frames"),
@@ -96,12 +112,14 @@ def demo_report(result: TrialResult, layout: str, seed: int) -> dict[str, Any]:
         "rates": pool([counts]).as_dict(),
         "timings_ms": {
             "stage_medians": run_medians(rec.stage_ms),
+            "drawn_stages": list(DRAWN_STAGES),
             "service_processing_medians": result.extras.get("service_ms", {}),
         },
         "events_by_kind": dict(
             sorted(Counter(f"{e['kind']}.{e['action']}" for e in events).items())
         ),
         "events": events,
+        "provenance": provenance(),
     }
 
 
@@ -154,7 +172,22 @@ def render_demo_map(result: TrialResult, world: SimWorld) -> np.ndarray:
     layout = world.layout
     canvas.marker(layout.start.xy, (0, 140, 0), "start")
     canvas.marker(layout.goal.xy, (0, 0, 200), "goal")
+    _draw_chain(canvas, result.record.chain, world)
     return _beside(canvas.image, _camera_panel(result.extras.get("inset"), result))
+
+
+def _draw_chain(canvas: _Canvas, chain, world: SimWorld) -> None:
+    """A failed trial's chain on the map: blocking patches' anchors, touched objects."""
+    if not chain:
+        return
+    for p in (chain.get("no_path") or {}).get("blocking", []):
+        c = tuple(int(v) for v in canvas.px(p["anchor_xy"])[0])
+        cv2.circle(canvas.image, c, 10, CHAIN_BGR, 2, cv2.LINE_AA)
+        text = f"#{p['instance_id']} {p['label']}"
+        cv2.putText(canvas.image, text, (c[0] + 12, c[1] + 4), FONT, 0.4, CHAIN_BGR, 1)
+    for contact in chain.get("contacts", []):
+        if contact.get("index") is not None:
+            canvas.outline(world.footprints[contact["index"]], CHAIN_BGR, 3)
 
 
 def _camera_panel(inset: tuple[RgbImage, Detections | None] | None, result: TrialResult):
@@ -184,6 +217,7 @@ def _camera_panel(inset: tuple[RgbImage, Detections | None] | None, result: Tria
         ("keep-out zones (outline)", KEEPOUT_BGR),
         ("robot path and final footprint", PATH_BGR),
         (f"outcome: {'success' if rec.success else rec.failure}", (0, 0, 0)),
+        *((line, CHAIN_BGR) for line in describe(rec.chain)),
         (f"sim {result.sim_time_s:.1f} s, {len(result.events)} patch events", (0, 0, 0)),
     ]
     legend = np.full((18 * len(lines) + 10, width, 3), 255, np.uint8)

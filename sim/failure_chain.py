@@ -25,7 +25,6 @@ Rules (all ours; the paper reports its failure modes in prose only):
 from __future__ import annotations
 
 import bisect
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -229,7 +228,3 @@ def describe(chain: dict[str, Any] | None) -> list[str]:
             head += f" ({c['revoked_at']:.1f} s)"
         lines.append(head if "patch" not in c else f"{head}, {c['patch']['label']}")
     return lines
-
-
-def finite(x: float) -> float | None:
-    return x if math.isfinite(x) else None

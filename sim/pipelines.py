@@ -73,6 +73,7 @@ class Tap:
         self.patch_sets: deque[PatchSet] = deque(maxlen=16)
         self.costmaps: deque[Costmap] = deque(maxlen=16)
         self.vlm_ms: list[float] = []
+        self.answers: list[tuple[float, float]] = []  # (image stamp, valid_from) per ProposalSet
         self.detection_to_commit_ms: list[float] = []  # SPEC's runtime, per committing frame
         self._detected_at: dict[float, float] = {}  # detection stamp -> perf_counter on arrival
         self.detected: Detections | None = None  # the newest frame with detections
@@ -98,6 +99,7 @@ class Tap:
 
     def _proposals(self, ps: ProposalSet) -> None:
         self.vlm_ms.append((ps.valid_from - ps.stamp) * 1e3)
+        self.answers.append((ps.stamp, ps.valid_from))
 
     def _detections(self, dets: Detections) -> None:
         if dets.detections:

@@ -4,9 +4,13 @@ The sim clock advances in control steps of ``control_dt_s``. Each step publishes
 when one is due (10 Hz), the localized pose and a camera frame when one is due (6 Hz, its ground
 truth first, for the simulated perception); the pipeline then settles, the navigation controller
 takes the corrected costmap and the noisy pose, and the robot moves. So a trial runs as fast as
-the stages compute and is reproducible from its seed. The trial ends at the goal, at a collision
-(SPEC: the footprint touches a hard obstacle, an ADD object or an EXTEND keep-out zone) or at
-the timeout.
+the stages compute and is reproducible from its seed. The robot holds at its start until the
+pipeline has two VLM answers plus an evidence window (``TrialSpec.hold_until``). The trial ends
+at the goal, at a hard collision (the footprint touches a hard obstacle or an ADD object), after
+``give_up_s`` without a path, or at the timeout; a keep-out intrusion (an EXTEND object's
+ground-truth zone) is recorded and the trial goes on (SR strict and physical,
+``navpatch.sim.outcome``). A failed trial's failure chain is built once, after the loop
+(``navpatch.sim.trial_log``).
 
 Two transports run the same loop (``navpatch.sim.pipelines``): ``inproc``, every service node
 on one in-process bus, a step settled by draining it; ``zenoh``, every service its own process,
@@ -22,6 +26,7 @@ Configurations: the four patch-update strategies of the ablation by name, and ``
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import math
 import time
 from collections import defaultdict
@@ -49,6 +54,7 @@ from .perception import ZENOH_TRUTH
 from .pipelines import PIPELINES, Due
 from .robot import Robot
 from .sensors import SimCamera, SimLidar, SimLocalizer
+from .trial_log import TrialLog
 from .trialspec import (  # noqa: F401 - re-exported: the trial's public names live here too
     CONFIGURATIONS,
     HEARTBEAT_PERIOD_S,
@@ -108,6 +114,9 @@ class ClosedLoop:
         finally:
             await pipe.stop()
         record = TrialRecord(
+            intrusions=tuple(outcome["log"].intrusions),
+            no_path=outcome["no_path"],
+            ended_by=outcome["ended_by"],
             layout=self.layout.name,
             config=self.spec.configuration,
             seed=self.spec.seed,
@@ -122,7 +131,18 @@ class ClosedLoop:
             stage_ms=outcome["stage_ms"],
             objects=tuple(self._objects(outcome["seen"])),
         )
-        extras = {k: outcome[k] for k in ("frames", "inset")}
+        chain = outcome["log"].chain(
+            record,
+            fusion=self.settings.fusion,
+            costmap=outcome["costmap"],
+            patch_sets=list(pipe.tap.patch_sets),
+            start_xy=outcome["robot_xy"],
+            goal_xy=self.layout.goal.xy,
+            must_pass=[o.name for o in self.layout.objects if o.must_pass],
+            answers=list(pipe.tap.answers),
+        )
+        record = dataclasses.replace(record, chain=chain)
+        extras = {k: outcome[k] for k in ("frames", "inset", "start_hold_s")}
         extras |= {"transport": self.transport, "service_ms": service_ms}
         return TrialResult(
             record,
@@ -135,9 +155,12 @@ class ClosedLoop:
             outcome["patch_set"],
         )
 
-    def _objects(self, seen: set[int]) -> list[GroundTruthObject]:
+    def _objects(self, seen: set[int] | None = None) -> list[GroundTruthObject]:
+        """The layout's objects as ground truth (``seen``: their visibility; None: all)."""
         return [
-            GroundTruthObject(i, o.category, o.action, self.world.footprints[i], i in seen)
+            GroundTruthObject(
+                i, o.category, o.action, self.world.footprints[i], seen is None or i in seen
+            )
             for i, o in enumerate(self.layout.objects)
         ]
 
@@ -152,6 +175,8 @@ class ClosedLoop:
         nav = NavigationController()
         nav.set_goal(self.layout.goal.xy)
         must_pass = {f"object/{o.name}/" for o in self.layout.objects if o.must_pass}
+        names = [o.name for o in self.layout.objects]
+        log = TrialLog(self._objects(), names, self.settings.fusion.obstacle_decay_s)
         w = self.world
         shape_sets = [ShapeSet(s) for s in (w.hard_obstacles, w.keepout_shapes, w.passable)]
         passed: set[str] = set()
@@ -160,21 +185,26 @@ class ClosedLoop:
         path, seq, step, proposals = [], 0, 0, 0
         next_cam = next_lidar = 0.0
         clock, expiry, costmap, patch_set, inset = -math.inf, math.inf, None, None, None
-        collided, collision_with, t, no_path_since = False, None, 0.0, None
+        collided, collision_with, t, no_path_since, ended_by = False, None, 0.0, None, "timeout"
+        hold_s = spec.start_hold_max_s
         while t <= spec.timeout_s:
             # sensors of this step: LiDAR, pose, then the frame (truth before its RGB)
             x, y, yaw = robot.pose
             true_pose = Transform.from_xy_yaw(x, y, yaw)
             pose = self.localizer.pose(true_pose, t, self.rng)
             if t >= next_lidar - 1e-9:
-                pubs[k.lidar].put(encode(self.lidar.scan(true_pose, t, self.rng)))
+                scan = self.lidar.scan(true_pose, t, self.rng)
+                log.scans.add(scan)
+                pubs[k.lidar].put(encode(scan))
                 next_lidar += 1.0 / spec.lidar_hz
+            log.scans.add(pose)
             pubs[k.pose].put(encode(pose))
             due = Due()
             if t >= next_cam - 1e-9:
                 tc = time.perf_counter()
                 rgb, depth, inst = self.camera.capture(true_pose, t, self.rng, seq=seq)
                 stage_ms["sim_camera"].append((time.perf_counter() - tc) * 1e3)
+                log.frames.append((t, yaw))
                 seen |= {int(i) - 1 for i in np.flatnonzero(np.bincount(inst.reshape(-1))) if i}
                 pipe.truth.put(
                     frame_truth(self.world, seq, t, inst, depth.depth_m, np.array([x, y]), yaw)
@@ -209,17 +239,20 @@ class ClosedLoop:
                     inset = (rgb, None)
             p = pose.pose
             v, w = nav.update(t, p.translation[0], p.translation[1], p.yaw, costmap)
-            if t < spec.start_hold_s:
+            hold_s = spec.hold_until([a[1] for a in tap.answers])
+            if t < hold_s:
                 v = w = 0.0
             if nav.status is NavStatus.NO_PATH:
                 no_path_since = t if no_path_since is None else no_path_since
                 if spec.give_up_s > 0 and t - no_path_since >= spec.give_up_s:
+                    ended_by = "give_up"
                     break
             else:
                 no_path_since = None
             if self.on_step is not None:
                 self.on_step(t, {"frames": seq, "events": len(tap.events), "nav": nav.status})
             if nav.status is NavStatus.REACHED:
+                ended_by = "goal"
                 break
             # move, then check the footprint
             robot.step(v, w, spec.control_dt_s)
@@ -228,9 +261,11 @@ class ClosedLoop:
             passed |= {
                 key for key in hit["passable_overlaps"] for m in must_pass if str(key).startswith(m)
             }
-            if hit["collision"]:
-                collided = True
-                collision_with = ", ".join(map(str, hit["hard_hits"] + hit["keepout_hits"]))
+            # a hard hit ends the trial; a keep-out entry is recorded and the trial goes on
+            log.contact(t + spec.control_dt_s, hit, patch_set, tap.events, tap.answers)
+            if hit["hard_collision"]:
+                collided, ended_by = True, "collision"
+                collision_with = ", ".join(map(str, hit["hard_hits"]))
                 break
             step += 1
             t = step * spec.control_dt_s
@@ -248,6 +283,11 @@ class ClosedLoop:
             "collision_with": collision_with,
             "curtain_ok": curtain_ok,
             "timed_out": not reached and not collided,
+            "no_path": nav.status is NavStatus.NO_PATH,
+            "ended_by": ended_by,
+            "start_hold_s": hold_s,
+            "log": log,
+            "robot_xy": robot.pose[:2],
             "stage_ms": dict(stage_ms),
             "seen": seen,
             "path": path,

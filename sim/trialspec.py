@@ -1,13 +1,15 @@
 """What a trial is: its spec, its result, and the pipeline configuration it runs with.
 
 ``TrialSpec`` holds everything that defines a trial (layout, configuration, seed, timeouts, the
-start hold); ``trial_config`` turns it into the services' configuration (the simulated VLM and
-grounding backends, the patch strategy, the layout's static map). The closed loop itself is
+start hold, which covers two VLM answers); ``trial_config`` turns it into the services'
+configuration (the simulated VLM and grounding backends, the patch strategy, the layout's
+static map). The closed loop itself is
 ``navpatch.sim.trial``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,10 +39,18 @@ class TrialSpec:
     control_dt_s: float = 0.05
     camera_hz: float = 6.0
     lidar_hz: float = 10.0
-    start_hold_s: float = 4.0
-    """s the robot stands at its start before it moves, as an operator sends the goal once the
-    robot is up: the pipeline sees the first scene (first VLM answer about 1.8 s, then the 1.5 s
-    evidence window). Every configuration holds alike (ours; the paper does not say)."""
+    start_hold_answers: int = 2
+    """The start hold (ours; the paper does not say): the robot stands at its start, as an
+    operator sends the goal once the robot is up, until the pipeline has received this many VLM
+    answers (the trigger fires every 5 s of sensor time, the simulated answer takes effect about
+    1.8 s later, at its ``valid_from``: the second one at about 6.8 s) ..."""
+    start_hold_extra_s: float = 1.5
+    """... plus this long (one evidence window), so that a category first named in the last of
+    those answers can commit ..."""
+    start_hold_max_s: float = 12.0
+    """... and never longer than this, so that a silent VLM cannot hold the robot for ever
+    (ours). Every configuration holds alike; the hold reads only the ProposalSets the driver
+    receives, which both transports deliver before the step settles (``hold_until``)."""
     error_overrides: dict[str, Any] | None = None
     """dotted overrides of the error-model file for this trial (the calibration's grid)."""
     shade_rgb: bool = True
@@ -48,8 +58,20 @@ class TrialSpec:
     turns shading off, its simulated perception reads ray-hit ids and never the pixels."""
     give_up_s: float = 40.0
     """s of sim time with no path at all after which the trial ends as a timeout: a blocking
-    patch's 20 s lifetime plus four VLM periods to see the scene again, while the robot spins
-    in place; 0 waits for the timeout (ours)."""
+    patch's 20 s lifetime plus four VLM periods to see the scene again, while the robot turns
+    once in place and then faces the goal (``NavConfig.recovery_max_turn_rad``); 0 waits for
+    the timeout (ours)."""
+
+
+    def hold_until(self, answers_valid_from: Sequence[float]) -> float:
+        """Sim time at which the start hold ends, given the ``valid_from`` of the VLM answers
+        received so far, in arrival order (``start_hold_max_s`` while too few have come)."""
+        n = self.start_hold_answers
+        if n <= 0:
+            return min(self.start_hold_extra_s, self.start_hold_max_s)
+        if len(answers_valid_from) < n:
+            return self.start_hold_max_s
+        return min(answers_valid_from[n - 1] + self.start_hold_extra_s, self.start_hold_max_s)
 
 
 @dataclass

@@ -9,7 +9,7 @@ pytestmark = pytest.mark.integration
 
 
 def test_short_closed_loop_trial(tmp_path):
-    spec = TrialSpec("mixed_a", "navpatch", seed=3, timeout_s=5.0, start_hold_s=2.0)
+    spec = TrialSpec("mixed_a", "navpatch", seed=3, timeout_s=5.0, start_hold_max_s=2.0)
     r = run_trial(spec, tmp_path)
     assert r.extras["frames"] == 31  # 6 Hz over 0..5 s
     assert r.costmap is not None and r.costmap.stamp > 4.0

@@ -18,7 +18,7 @@ def _events(result):
 
 
 def test_trial_over_zenoh_matches_inproc(tmp_path):
-    spec = TrialSpec("mixed_a", "navpatch", seed=3, timeout_s=5.0, start_hold_s=2.0)
+    spec = TrialSpec("mixed_a", "navpatch", seed=3, timeout_s=5.0, start_hold_max_s=2.0)
     inproc = run_trial(spec, tmp_path / "inproc")
     zenoh = run_trial(spec, tmp_path / "zenoh", transport="zenoh")
 
