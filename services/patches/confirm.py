@@ -67,7 +67,9 @@ def agrees(region: Region, newest: Region, config: PatchConfig) -> bool:
     return region.centroid_distance_m(newest) < config.replace_centroid_m - TOLERANCE
 
 
-def confirming_samples(window: EvidenceWindow, newest: Sample, config: PatchConfig):
+def confirming_samples(
+    window: EvidenceWindow, newest: Sample, config: PatchConfig
+) -> tuple[Sample, ...]:
     """The samples of ``window`` that count for a confirmation when ``newest`` was just taken:
     those that agree with it, or all of them without ``confirm_agreeing_only``."""
     if not config.confirm_agreeing_only:
