@@ -112,16 +112,19 @@ def no_path_chain(
         "replay_exact": exact,
         "patches_applied": config.apply_patches,
     }
+
+    def remove_on(obj: GroundTruthObject, among: Sequence[Any]) -> bool:
+        return any(
+            p.action is Action.REMOVE
+            and point_polygon_distance(p.anchor_xy, obj.footprint) <= MATCH_TOLERANCE_M
+            for p in among
+        )
+
+    # remove_active: a REMOVE patch on the object is on the map; remove_in_patch_set: the patch
+    # service holds one (they differ only where fusion does not apply patches)
     out["must_pass"] = [
-        {
-            "object": o.category,
-            "index": o.index,
-            "remove_active": any(
-                p.action is Action.REMOVE
-                and point_polygon_distance(p.anchor_xy, o.footprint) <= MATCH_TOLERANCE_M
-                for p in applied
-            ),
-        }
+        {"object": o.category, "index": o.index, "remove_active": remove_on(o, applied)}
+        | {"remove_in_patch_set": remove_on(o, patches)}
         for o in must_pass
     ]
     return out

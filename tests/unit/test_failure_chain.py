@@ -168,3 +168,43 @@ def test_summary_counts_kinds_causes_and_labels():
     assert s["involved_labels"]["true"] == 1 and sum(s["involved_labels"].values()) == 1
     lines = describe(chains[0] | {"contacts": []})
     assert lines[:2] == ["failure: no_path", "no path: patch"]
+
+
+def test_no_path_chain_replays_fusion_and_finds_the_blocking_patch(tmp_path):
+    # the static map: the 5 x 5 m wall with gap 1 (x 1.0..2.0 m); an ADD patch over the gap
+    # (cells x 0.9..2.1, y 2.3..2.7 m) closes it; no scans, so the replay is the static map
+    # plus the patch, cell for cell the costmap fusion would publish
+    from navpatch.services.fusion.config import FusionConfig
+    from navpatch.services.fusion.static_map import write_map
+    from navpatch.shared.grid import Region
+    from navpatch.shared.messages import Patch, RegionMsg
+    from navpatch.sim.chain_map import ScanLog, ShadowFusion, no_path_chain
+
+    static = np.zeros((100, 100), np.uint8)
+    static[48:52, :] = 254
+    static[48:52, 20:40] = 0
+    grid = GridSpec("map", RES, 0.0, 0.0, 100, 100)
+    config = FusionConfig(map_yaml=str(write_map(tmp_path / "m.yaml", grid, static)))
+    ix, iy = np.meshgrid(np.arange(18, 42), np.arange(46, 54))
+    region = Region.from_cells(np.stack([ix.ravel(), iy.ravel()], axis=1), RES)
+    times = {"committed_at": 3.0, "updated_at": 3.0, "expires_at": 23.0}
+    blocker = Patch(
+        instance_id=7,
+        category="foam board",
+        action=Action.ADD,
+        region=RegionMsg.from_region(region),
+        anchor_xy=(1.5, 2.5),
+        **times,
+    )
+    log = ScanLog(6.0)
+    final = ShadowFusion(config, log, 10.0).compose([blocker])
+    assert (final.data[48:52, 20:40] == 254).all()  # the gap is closed
+    chain = no_path_chain(config, log, final, [blocker], (2.5, 1.0), (2.5, 4.0), OBJECTS, [], VLM)
+    assert chain["replay_exact"] and chain["cause"] == "patch" and chain["candidates"] == 1
+    assert [p["instance_id"] for p in chain["blocking"]] == [7]
+    assert chain["blocking"][0]["label"] == "background"  # nothing annotated near (1.5, 2.5)
+    # with fusion's patches off (geometric-only) nothing can block: the map itself is the cause
+    off = config.model_copy(update={"apply_patches": False})
+    plain = ShadowFusion(off, log, 10.0).compose([])
+    chain = no_path_chain(off, log, plain, [blocker], (2.5, 1.0), (2.5, 4.0), OBJECTS, [], VLM)
+    assert chain["cause"] == "path_exists" and chain["patches_applied"] is False
