@@ -39,7 +39,7 @@ import yaml
 
 from navpatch.services.patches.config import TOLERANCE
 from navpatch.services.vlm.core import VlmTrigger
-from navpatch.settings import NavPatchSettings, load_settings
+from navpatch.settings import load_settings
 from navpatch.shared.codec import encode
 from navpatch.shared.keys import Keys
 from navpatch.shared.schemas import Transform
@@ -303,7 +303,3 @@ class ClosedLoop:
 def run_trial(spec: TrialSpec, out: Path, transport: str = "inproc", on_step=None) -> TrialResult:
     """Run one trial: services in this process (``inproc``) or as processes over ``zenoh``."""
     return asyncio.run(ClosedLoop(spec, out, transport, on_step).run())
-
-
-def default_settings() -> NavPatchSettings:
-    return load_settings()

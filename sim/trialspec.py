@@ -62,7 +62,6 @@ class TrialSpec:
     once in place and then faces the goal (``NavConfig.recovery_max_turn_rad``); 0 waits for
     the timeout (ours)."""
 
-
     def hold_until(self, answers_valid_from: Sequence[float]) -> float:
         """Sim time at which the start hold ends, given the ``valid_from`` of the VLM answers
         received so far, in arrival order (``start_hold_max_s`` while too few have come)."""

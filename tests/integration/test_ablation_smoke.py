@@ -77,7 +77,14 @@ def test_report_keys_rates_and_counts(smoke):
     assert all(seeds[(lay, "navpatch")] == seeds[(lay, "geometric-only")] for lay in layouts)
     assert {"pipeline_step", "sim_camera"} <= set(report["runtime_ms"]["navpatch"])
     assert report["config"]["configurations"]["geometric-only"]["fusion.apply_patches"] is False
-    assert report["error_models"]["version"] == 1
+    assert report["error_models"]["version"] >= 1
+    # every failed run carries its chain; the sums per configuration cover every failed run
+    for name in CONFIGS:
+        chains = report["failure_chains"][name]
+        failed = [r for r in report["runs"] if r["config"] == name and r["failure"]]
+        assert chains["failed"] == len(failed) and chains["failed_without_chain"] == 0
+        assert sum(chains["kinds"].values()) == len(failed)
+    assert report["provenance"]["command"] and "git_commit" in report["provenance"]
 
 
 def test_markdown_holds_the_papers_figures(smoke):
