@@ -204,7 +204,7 @@ def write_calibration(report: dict[str, Any], path: str | Path = DEFAULT_PATH) -
         section = dotted.split(".")[-2]
         # the leaf's first occurrence after its section header, up to its comment
         pattern = re.compile(
-            rf"(^\s*{re.escape(section)}:\s*\n(?:.*\n)*?\s*{re.escape(leaf)}:\s*)([^\s#]+)",
+            rf"(^\s*{re.escape(section)}:[^\n]*\n(?:.*\n)*?\s*{re.escape(leaf)}:\s*)([^\s#]+)",
             re.M,
         )
         number = _yaml_number(value)
@@ -223,6 +223,7 @@ def write_calibration(report: dict[str, Any], path: str | Path = DEFAULT_PATH) -
         "frame_wise_rates": {k: v for k, v in chosen["rates"].items() if v is not None},
         "score_pp": round(chosen["score_pp"], 2),
         "within_acceptance": report["within_acceptance"],
+        "on_grid_edge": report.get("on_grid_edge", []),
     }
     text, n = re.subn(
         r"(^\s*record:\s*)null.*$",
