@@ -151,10 +151,11 @@ def sim_demo(
     layout: Annotated[str, typer.Option(help="layout name, stem or file")] = "mixed_a",
     transport: Annotated[str, typer.Option(help="zenoh (processes) or inproc")] = "zenoh",
     seed: Annotated[int, typer.Option(help="trial seed")] = 0,
-    timeout_s: Annotated[float, typer.Option(help="trial timeout, sim seconds")] = 120.0,
+    timeout_s: Annotated[float, typer.Option(help="trial timeout, sim seconds")] = 90.0,
 ) -> None:
     """One closed-loop trial with a progress display; writes report.json and map.png."""
     from navpatch.sim.demo import run_demo
+    from navpatch.sim.failure_chain import describe
 
     if transport not in ("zenoh", "inproc"):
         raise typer.BadParameter(f"unknown transport {transport!r}; use zenoh or inproc")
@@ -181,4 +182,6 @@ def sim_demo(
     for key, value in rows.items():
         table.add_row(key, str(value))
     console.print(table)
+    for line in describe(report.get("failure_chain")):  # why it failed, in patches and objects
+        console.print(line, markup=False)
     console.print(f"wrote {out / 'report.json'} and {out / 'map.png'}")

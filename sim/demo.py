@@ -55,7 +55,7 @@ def run_demo(
     layout: str = "mixed_a",
     transport: str = "zenoh",
     seed: int = 0,
-    timeout_s: float = 120.0,
+    timeout_s: float = 90.0,
     console: Console | None = None,
 ) -> dict[str, Any]:
     """Run one trial with a progress display; write ``report.json`` and ``map.png``."""
