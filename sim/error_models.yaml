@@ -67,7 +67,7 @@ grounding:
     correlation_time_s: 0.5  # misses persist: the view changes on this scale (0.4 m at 0.8 m/s)
   min_mask_px: 20  # SAM returns nothing usable below this; smaller masks are dropped
   false_positives:  # boxes on background (floor, walls, clutter); each cause has its own place
-    scale: 1.0  # free (calibration): multiplies every rate below (their ratios as reasoned)
+    scale: 1  # free (calibration): multiplies every rate below (their ratios as reasoned)
     base_per_frame: 0.02  # per proposal: a fresh phrase at a 0.35 box threshold rarely misfires
     distance_onset_m: 2.0  # nearer than this a target is large in the image and well localised
     distance_per_m: 0.04  # per target per metre beyond onset: 0.16 per frame at 6 m (paper)
@@ -122,7 +122,7 @@ camera:  # the RGB-D camera's physics (SimCamera); a true detection is mislocali
     jitter_sigma_ms: 3.0  # per frame: exposure and driver timestamping jitter
 
 calibration:  # v2, stated on 2026-12-18 before any run of error models v2
-  status: uncalibrated  # becomes `calibrated` (with `record`) once the protocol below has run
+  status: calibrated  # becomes `calibrated` (with `record`) once the protocol below has run
   target: frame-wise  # the only configuration the error models are fitted to
   target_row: {SR: 70.0, FCR: 68.4, FCR_patch: 68.4, MCR: 22.4, PUR: 95.4}  # paper, frame-wise (its one FCR, read both ways)
   fitted_metrics: [FCR_patch, MCR]  # perception-driven, and comparable: FCR per patch (v1 fitted
@@ -145,4 +145,4 @@ calibration:  # v2, stated on 2026-12-18 before any run of error models v2
     - "6. If no point is within acceptance_pp, or the best point is on the grid's edge, say so in the report; keep the best point anyway."
     - "7. Run all configurations with evaluation seeds (disjoint, paired across configs)."
     - "8. Report every row as it comes out; no error model or SPEC value changes after step 5."
-  record: null  # filled by navpatch bench calibrate --write
+  record: {"commit": "3eef1618c79550f6ed1169a72680e8dea5c011dd", "date": "2026-12-18", "trials_per_layout_and_point": 2, "values": {"grounding.recall.area50_px": 150.0, "grounding.false_positives.scale": 1.0}, "frame_wise_rates": {"sr": 0.4, "sr_physical": 0.5, "fcr": 0.07475209763539283, "fcr_patch": 0.6705882352941176, "mcr": 0.21212121212121213, "pur": 0.9992378048780488, "trials": 10, "counts": {"trials": 10, "success": 4, "success_physical": 5, "intrusions": 5, "intruded": 3, "committed": 1311, "false_commits": 98, "patches": 85, "false_patches": 57, "visible": 33, "missed": 7, "routed": 1312, "changed": 1311}}, "score_pp": 2.53, "within_acceptance": true, "on_grid_edge": []}  # written by navpatch bench calibrate

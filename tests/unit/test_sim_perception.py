@@ -152,7 +152,13 @@ def test_file_is_calibrated_by_its_protocol():
     }
     assert all(v in cal.grid[k] for k, v in cal.record["values"].items())
     assert p.calibration.target == "frame-wise"
-    assert p.calibration.target_row == {"SR": 70.0, "FCR": 68.4, "MCR": 22.4, "PUR": 95.4}
+    assert p.calibration.target_row == {
+        "SR": 70.0,
+        "FCR": 68.4,
+        "FCR_patch": 68.4,
+        "MCR": 22.4,
+        "PUR": 95.4,
+    }
     assert p.vlm.latency.median_s == 1.801 and p.grounding.latency.median_s == 0.1311
     for path, values in p.calibration.grid.items():
         for v in values:
