@@ -21,8 +21,6 @@ import json
 import math
 import os
 import re
-import subprocess
-import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -34,6 +32,7 @@ from . import BENCH_TIMEOUT_S
 from .ablation import TrialTask, progress_bar, resolve_layouts, result_record, run_pool
 from .error_models import DEFAULT_PATH, ErrorModels, load_error_models, trial_seed
 from .metrics import Counts, pool, trial_counts
+from .report import provenance
 
 DEFAULT_TRIALS = 2
 """Trials per layout and grid point (10 per point over the five layouts)."""
@@ -102,20 +101,6 @@ def plan_calibration(
     ]
 
 
-def _git_commit() -> str | None:
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            cwd=Path(__file__).parent,
-            check=True,
-        )
-    except (OSError, subprocess.CalledProcessError):
-        return None
-    return out.stdout.strip() or None
-
-
 def run_calibration(
     out_dir: str | Path,
     trials: int = DEFAULT_TRIALS,
@@ -128,7 +113,7 @@ def run_calibration(
 ) -> dict[str, Any]:
     """Run the grid and write ``calibration.json`` into ``out_dir``; return it."""
     params = load_error_models()
-    commit = _git_commit()  # the code the workers load now, not whatever HEAD is at the end
+    prov = provenance()  # the code the workers load now, not whatever HEAD is at the end
     chosen_layouts = resolve_layouts(layouts)
     tasks = plan_calibration(params, chosen_layouts, trials, timeout_s)
     workers = max(1, min(workers or os.cpu_count() or 1, len(tasks)))
@@ -181,8 +166,7 @@ def run_calibration(
         "within_acceptance": within,
         "on_grid_edge": edges,
         "crashed_trials": crashed,
-        "command": " ".join(sys.argv),
-        "git_commit": commit,
+        **prov,
         "date": datetime.date.today().isoformat(),
         "wall_time_s": time.perf_counter() - t0,
         "workers": workers,

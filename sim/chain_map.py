@@ -65,9 +65,7 @@ class ShadowFusion:
             base = poses.matrix_at(scan.stamp)
             if base is None:
                 continue
-            t = base @ scan.extrinsic.matrix()
-            pts = scan.points.astype(np.float64) @ t[:3, :3].T + t[:3, 3]
-            self.core.update_lidar(pts, t[:2, 3], scan.stamp)
+            self.core.update_scan(scan.points, base @ scan.extrinsic.matrix(), scan.stamp)
 
     def compose(self, patches: Sequence[Any]) -> Costmap:
         self.core.set_patches([(p.action, p.region.to_region()) for p in patches])

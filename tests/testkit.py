@@ -39,3 +39,24 @@ def reader(proc) -> queue.Queue:
 
     threading.Thread(target=pump, daemon=True).start()
     return lines
+
+
+def quiet_error_models(reference_px: int, **values):
+    """The simulator's error models at a test's frame size (``reference_px`` pixels), every
+    optional error off (false positives, confusion, bleed, border cut, miss persistence), the
+    recall size at its reasoned 150 px and small objects admitted; ``values``: dotted
+    overrides on top."""
+    from navpatch.sim.error_models import load_error_models
+
+    base = {
+        "reference_image_px": reference_px,
+        "grounding.recall.area50_px": 150,
+        "vlm.min_visible_px": 20,
+        "grounding.min_mask_px": 5,
+        "grounding.bleed.probability": 0.0,
+        "grounding.border_cut.probability": 0.0,
+        "grounding.false_positives.scale": 0.0,
+        "grounding.confusion.pair_probability": 0.0,
+        "grounding.recall.correlation_time_s": 0.0,
+    }
+    return load_error_models().with_values(base | values)

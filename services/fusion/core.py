@@ -79,6 +79,14 @@ class FusionCore:
         """Fold a LiDAR scan, already in the map frame, into the obstacle layer."""
         self.obstacles.update(points_map, sensor_origin_xy, stamp)
 
+    def update_scan(
+        self, points_lidar: np.ndarray, map_from_lidar: np.ndarray, stamp: float
+    ) -> None:
+        """Fold a LiDAR scan in its own frame, given the 4 x 4 map_from_lidar at its stamp."""
+        t = map_from_lidar
+        pts = np.asarray(points_lidar).astype(np.float64) @ t[:3, :3].T + t[:3, 3]
+        self.update_lidar(pts, t[:2, 3], stamp)
+
     def compose(self, stamp: float) -> np.ndarray:
         """The corrected costmap at sensor time ``stamp``, a new (rows, cols) uint8 array."""
         out = self._base.copy()

@@ -143,9 +143,7 @@ class FusionSchedule:
             if map_from_base is None:
                 self.counters["scan_without_pose"] += 1
                 continue
-            t = map_from_base @ scan.base_from_lidar
-            pts = scan.points.astype(np.float64) @ t[:3, :3].T + t[:3, 3]
-            self.core.update_lidar(pts, t[:2, 3], scan.stamp)
+            self.core.update_scan(scan.points, map_from_base @ scan.base_from_lidar, scan.stamp)
             self.counters["scans_integrated"] += 1
 
     def _apply_patches(self, tick: float, failsafe: bool) -> None:

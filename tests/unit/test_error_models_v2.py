@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from testkit import quiet_error_models
 
 from navpatch.shared.messages import Proposal, RgbImage
 from navpatch.shared.schemas import Action, ExtendMode, ExtentLevel, Intrinsics, Transform
@@ -32,17 +33,7 @@ BIN = ObjectTruth(1, "bin", "bin", None, distance_m=3.0)
 
 def params(**values):
     """Every optional error off, the reference resolution this test's frame size."""
-    base = {
-        "reference_image_px": H * W,
-        "grounding.recall.area50_px": 150,
-        "grounding.min_mask_px": 5,
-        "grounding.bleed.probability": 0.0,
-        "grounding.border_cut.probability": 0.0,
-        "grounding.false_positives.scale": 0.0,
-        "grounding.confusion.pair_probability": 0.0,
-        "grounding.recall.correlation_time_s": 0.0,
-    }
-    return load_error_models().with_values(base | values)
+    return quiet_error_models(H * W, **values)
 
 
 def image(seq):

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from testkit import quiet_error_models
 
 from navpatch.services.grounding.backend import GROUNDING_BACKENDS
 from navpatch.services.vlm.backend import VLM_BACKENDS
@@ -53,19 +54,8 @@ CHAIR = ObjectTruth(3, "chair", "chair", None, distance_m=2.0)
 
 def params(**values):
     """The default error models at this test's resolution, all optional errors off unless set;
-    the calibrated recall size is set back to its reasoned 150 px, which the areas here use."""
-    base = {
-        "reference_image_px": H * W,
-        "grounding.recall.area50_px": 150,
-        "vlm.min_visible_px": 20,
-        "grounding.min_mask_px": 5,
-        "grounding.bleed.probability": 0.0,
-        "grounding.border_cut.probability": 0.0,
-        "grounding.false_positives.scale": 0.0,
-        "grounding.confusion.pair_probability": 0.0,
-        "grounding.recall.correlation_time_s": 0.0,
-    }
-    return load_error_models().with_values(base | values)
+    the recall size at its reasoned 150 px, which the areas here use."""
+    return quiet_error_models(H * W, **values)
 
 
 CERTAIN = {"grounding.recall.max": 1.0, "grounding.recall.area50_px": 1e-3}
