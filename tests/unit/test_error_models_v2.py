@@ -234,3 +234,31 @@ def test_the_vlm_sees_a_thin_object_by_its_length():
         vlm = SimVlmBackend(store, params=p, seed=1, state=PerceptionState())
         named[length] = [q.category for q in vlm.propose(image(0)).proposals]
     assert named == {50: [], 70: ["floor cable"]}
+
+
+def test_stereo_hole_rates_match_their_parameters():
+    """Over a large frame: dark pixels lose 20 %, shadowed ones 50 %, the rest 0.5 %."""
+    physics = load_error_models().camera.depth
+    z = np.full((400, 400), 3.0)
+    z[:, 200:] = 1.0  # a near surface: column 199 lies in its shadow
+    lum = np.full(z.shape, 128.0)
+    lum[:200, :100] = 10.0  # a dark patch of the far surface
+    lost = stereo_invalid(z, np.ones_like(z, bool), lum, physics, np.random.default_rng(3))
+    dark, shadow = lost[:200, :100], lost[:, 199]
+    plain = lost[200:, :150]
+    p_dark = physics.dark_invalid_probability + physics.invalid_fraction * (
+        1 - physics.dark_invalid_probability
+    )
+    assert within_3_sigma(dark.mean(), p_dark, dark.size)
+    assert within_3_sigma(shadow.mean(), physics.edge_invalid_probability, shadow.size)
+    assert within_3_sigma(plain.mean(), physics.invalid_fraction, plain.size)
+
+
+def test_time_offset_spread_matches_its_parameters():
+    from navpatch.sim.camera_errors import draw_time_offset_s
+
+    errors = load_error_models().camera
+    rng = np.random.default_rng(5)
+    offsets = np.array([draw_time_offset_s(rng, errors, 0.004) for _ in range(4000)])
+    assert offsets.mean() == pytest.approx(0.004, abs=3 * 0.003 / math.sqrt(4000))
+    assert offsets.std() == pytest.approx(1e-3 * errors.time_offset.jitter_sigma_ms, rel=0.05)
