@@ -124,7 +124,7 @@ class SimCamera:
         else:
             physics = self.errors.depth
             noisy = depth_noise(z, valid, physics.noise_k, rng)
-            lum = self._flat(hits).astype(np.float32) @ np.array([0.299, 0.587, 0.114], np.float32)
+            lum = self._luminance[hits.geom_id]
             lost = stereo_invalid(
                 z.reshape(shape), valid.reshape(shape), lum.reshape(shape), physics, rng
             )
@@ -162,6 +162,12 @@ class SimCamera:
     @cached_property
     def _flat_palette(self) -> np.ndarray:
         return np.rint(self._palette).astype(np.uint8)
+
+    @cached_property
+    def _luminance(self) -> np.ndarray:
+        """Luma (0-255) of each geom colour, the stereo camera's dark-surface test (per geom,
+        once, instead of per pixel every frame)."""
+        return self._flat_palette.astype(np.float32) @ np.array([0.299, 0.587, 0.114], np.float32)
 
     def _flat(self, hits) -> np.ndarray:
         """Each pixel in its geom's colour, without light."""
