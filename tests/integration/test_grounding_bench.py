@@ -6,11 +6,10 @@ in ``tests/unit/test_grounding_random.py`` and its run belongs to ``deploy/gpu_c
 
 import json
 
-import pytest
+import PIL  # noqa: F401  (the grounding extra: a missing one fails here, never skips)
+import torch  # noqa: F401
+import transformers  # noqa: F401
 from typer.testing import CliRunner
-
-pytest.importorskip("torch")
-pytest.importorskip("transformers")
 
 from navpatch.cli import app
 

@@ -98,8 +98,10 @@ def test_model_dir_without_the_real_grounding_backend_is_refused(tmp_path):
 
 
 def test_up_real_runs_the_services_on_the_real_backends(tmp_path):
-    pytest.importorskip("torch")
-    pytest.importorskip("transformers")
+    import PIL  # noqa: F401  (the grounding extra: a missing one fails, never skips)
+    import torch  # noqa: F401
+    import transformers  # noqa: F401
+
     from navpatch.services.grounding.hf_tiny import write_tiny_models
 
     models = write_tiny_models(tmp_path / "models")

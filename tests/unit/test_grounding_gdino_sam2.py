@@ -11,12 +11,10 @@ import subprocess
 import sys
 
 import numpy as np
+import PIL  # noqa: F401  (the grounding extra: a missing one fails here, never skips)
 import pytest
-
-pytest.importorskip("torch")
-pytest.importorskip("transformers")
-
 import torch
+import transformers  # noqa: F401
 
 from navpatch.nodes import build_node
 from navpatch.services.grounding.config import GroundingConfig

@@ -8,12 +8,7 @@ backend without warm-up (about 6 s here). The GPU check (``deploy/gpu_check.sh``
 
 import json
 
-import pytest
-
-pytest.importorskip("torch")
-pytest.importorskip("transformers")
-
-import torch
+import torch  # the grounding extra: a missing one fails here, never skips
 from transformers import (
     BertTokenizer,
     GroundingDinoConfig,
