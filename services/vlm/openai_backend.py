@@ -8,10 +8,13 @@ and validated by ``answer.py``.
 
 Failures are ours to handle, so the client's own retries are off (``max_retries=0``). Every
 answer has a total budget of ``timeout_s`` wall seconds (ours: 4 s, inside SPEC's 5 s period);
-an invalid answer, a timeout, a 5xx, a 429 (waiting as long as Retry-After says, when that fits
-the budget) or a lost connection is retried ``max_retries`` times within the budget, then raised
-as ``VlmBackendError(reason)``, which the node counts as ``rejected.backend_<reason>``. A server
-that refuses ``json_schema`` with HTTP 400 is asked again, and from then on, with ``json_object``.
+an invalid answer, a timeout, a 5xx, a 408, a 429 (waiting as long as Retry-After says, when that
+fits the budget) or a lost connection is retried ``max_retries`` times within the budget, then
+raised as ``VlmBackendError(reason)``, which the node counts as ``rejected.backend_<reason>``. A
+server that refuses ``json_schema`` with an HTTP 400 about the response format (the error's
+message, code or param names it: ``FORMAT_WORDS``) is asked again, and from then on, with
+``json_object``; any other 400 (a moderation refusal, an image it cannot read, a bad parameter)
+is that request's failure, not the server's verdict on ``json_schema``, and changes nothing.
 
 The API key comes from ``api_key_file`` or the environment variable ``api_key_env``; only their
 names are configuration, the key itself lives in the client and is never logged.
@@ -39,6 +42,9 @@ from .prompt import build_messages, jpeg_data_url, load_prompt, response_format
 log = logging.getLogger(__name__)
 
 DASHSCOPE_URL = "https://dashscope-intl.aliyuncs.com/compatible-mode/v1"
+FORMAT_WORDS = ("response_format", "response format", "json_schema", "json schema", "structured")
+"""Words an HTTP 400 about the response format carries (OpenAI's param ``response_format``;
+DashScope, vLLM and llama.cpp name ``response_format`` or ``json_schema`` in the message)."""
 
 
 class OpenAiVlmOptions(BaseModel):
@@ -102,6 +108,13 @@ def resolve_api_key(options: OpenAiVlmOptions) -> str:
             "(or give api_key_file, or api_key_env: null for a server without keys)"
         )
     return key
+
+
+def about_response_format(err: openai.APIStatusError) -> bool:
+    """Whether an HTTP error is about the requested response format, not about the request's
+    content (moderation, an unreadable image) or another parameter."""
+    text = " ".join(str(v) for v in (err.message, err.code, err.param) if v).lower()
+    return any(word in text for word in FORMAT_WORDS)
 
 
 class _Failure(Exception):
@@ -205,8 +218,8 @@ class OpenAiVlmBackend(VlmBackend):
             raise _Failure(
                 "rate_limited", "HTTP 429", o.backoff_s if wait is None else wait
             ) from None
-        except openai.BadRequestError:
-            if fmt != "json_schema":
+        except openai.BadRequestError as err:
+            if fmt != "json_schema" or not about_response_format(err):
                 raise _Failure("http_400", "the server refused the request", None) from None
             self.format = "json_object"
             self._count("fallback_json_object")
@@ -216,6 +229,8 @@ class OpenAiVlmBackend(VlmBackend):
             code = err.status_code
             if code >= 500:
                 raise _Failure("server_error", f"HTTP {code}", o.backoff_s) from None
+            if code == 408:  # the server's own request timeout: transient, like a 5xx
+                raise _Failure("request_timeout", "HTTP 408", o.backoff_s) from None
             raise _Failure(f"http_{code}", f"HTTP {code}", None) from None
         except openai.APIConnectionError as err:
             raise _Failure("connection_error", type(err).__name__, o.backoff_s) from None

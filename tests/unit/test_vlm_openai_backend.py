@@ -84,8 +84,16 @@ def answer(*proposals: dict) -> Reply:
     return Reply(body=completion(json.dumps({"proposals": list(proposals)})))
 
 
-def error(status: int, message: str = "error", headers: dict | None = None) -> Reply:
-    body = {"error": {"message": message, "type": "test", "code": str(status)}}
+def error(
+    status: int,
+    message: str = "error",
+    headers: dict | None = None,
+    code: str | None = None,
+    param: str | None = None,
+) -> Reply:
+    body = {"error": {"message": message, "type": "test", "code": code or str(status)}}
+    if param is not None:
+        body["error"]["param"] = param
     return Reply(status=status, body=body, headers=headers or {})
 
 
@@ -333,6 +341,46 @@ def test_json_schema_refused_falls_back_to_json_object(server):
     with pytest.raises(VlmBackendError) as err:  # a 400 with json_object is ours: dropped
         backend.propose(image())
     assert err.value.reason == "http_400"
+
+
+def test_a_format_refusal_named_only_by_its_param_falls_back_too(server):
+    server.replies.extend([error(400, "Invalid value", param="response_format"), answer(CONE)])
+    backend = make(server, max_retries=0)
+    assert len(backend.propose(image()).proposals) == 1
+    formats = [r["body"]["response_format"]["type"] for r in server.requests]
+    assert formats == ["json_schema", "json_object"]
+
+
+@pytest.mark.parametrize(
+    ("message", "code"),
+    [
+        ("Input data may contain inappropriate content.", "data_inspection_failed"),  # DashScope
+        ("Your request was rejected as a result of our safety system.", "content_policy"),
+        ("Invalid image: cannot identify image file", "invalid_image"),
+        ("Failed to download multimodal content", "InvalidParameter"),
+        ("max_tokens is too large", None),
+    ],
+)
+def test_other_400s_keep_json_schema_and_are_not_retried(server, message, code):
+    server.replies.append(error(400, message, code=code))
+    backend = make(server)
+    with pytest.raises(VlmBackendError) as err:
+        backend.propose(image())
+    assert err.value.reason == "http_400" and len(server.requests) == 1
+    assert backend.format == "json_schema" and "fallback_json_object" not in backend.stats()
+    backend.propose(image())  # the next frame asks for json_schema again
+    assert server.requests[-1]["body"]["response_format"]["type"] == "json_schema"
+
+
+def test_request_timeout_408_is_retried_like_a_server_error(server):
+    server.replies.extend([error(408, "Request Timeout"), answer(CONE)])
+    backend = make(server)
+    assert len(backend.propose(image()).proposals) == 1
+    assert len(server.requests) == 2 and backend.stats()["failed.request_timeout"] == 1
+    server.replies.extend([error(408), error(408)])
+    with pytest.raises(VlmBackendError) as err:
+        backend.propose(image())
+    assert err.value.reason == "request_timeout" and len(server.requests) == 4
 
 
 def test_removing_a_wall_because_the_image_says_so_is_dropped_by_policy(server):
