@@ -105,9 +105,9 @@ def trial_config(spec: TrialSpec, layout: Layout, out: Path, truth: str, link=No
         "vlm": {
             "backend": "sim",
             "backend_options": options,
-            "policy": {"removable_categories": None, "remove_phrase_names_category": False},
+            "policy": {"removable_categories": None, "remove_phrase_strict": False},
         },
-        "grounding": {"backend": "sim", "backend_options": options},
+        "grounding": {"backend": "sim", "backend_options": options, "remove_phrase_strict": False},
         "patches": {"strategy": strategy},
         "fusion": {
             "map_yaml": str(map_yaml),

@@ -25,3 +25,12 @@ class GroundingConfig(BaseModel):
         "gone, or whose heartbeat is older than this, is skipped in the round robin (ours: "
         "2.5 heartbeat periods)",
     )
+    remove_phrase_strict: bool = Field(
+        True,
+        description="ours: refuse a REMOVE proposal whose phrase holds more than its category and "
+        "descriptive words (shared.remove_phrase), whoever published it; the VLM's policy "
+        "applies the same rule first",
+    )
+    remove_extra_words: list[str] = Field(
+        default_factory=list, description="ours: descriptive words a REMOVE phrase may also use"
+    )

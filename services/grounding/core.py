@@ -9,17 +9,27 @@ Several workers share the frames through ``WorkerRing``: frame ``seq`` belongs t
 at rank ``seq mod n`` among the live worker ids in order, so the frames go round robin, every
 worker decides alone (no dispatcher, no extra hop, nothing to fail in between), and a worker
 that dies or stalls drops out of every ring as soon as its peers see it go.
+
+A REMOVE proposal whose phrase names more than its category and descriptive words
+(``shared.remove_phrase``) is refused here too, whoever published it (the VLM's policy refuses it
+first; this is the second line, so a misconfigured or hostile publisher cannot clear a person's
+cells); the rest of its set stays in force. Refusals are counted in ``refused`` and logged.
 """
 
 from __future__ import annotations
 
 import bisect
+import logging
 from collections import Counter
 
 from navpatch.shared.messages import Detection, Detections, ProposalSet, RgbImage
+from navpatch.shared.remove_phrase import remove_phrase_problem
+from navpatch.shared.schemas import Action
 from navpatch.shared.service import Rejected
 
 from .config import GroundingConfig
+
+log = logging.getLogger(__name__)
 
 
 def _rank_key(worker: str) -> tuple:
@@ -50,14 +60,34 @@ class GroundingCore:
         self.config = config
         self._sets: list[ProposalSet] = []  # sorted by valid_from
         self.dropped: Counter[str] = Counter()
+        self.refused: Counter[str] = Counter()
 
     def add_proposals(self, ps: ProposalSet) -> None:
         if any(s.seq == ps.seq and s.source == ps.source for s in self._sets):
             raise Rejected("duplicate_proposal_set", f"seq {ps.seq}")
+        ps = self._refuse_unsafe(ps)
         keys = [s.valid_from for s in self._sets]
         self._sets.insert(bisect.bisect_right(keys, ps.valid_from), ps)
         if len(self._sets) > 8:  # older sets can no longer be the newest active one
             del self._sets[0]
+
+    def _refuse_unsafe(self, ps: ProposalSet) -> ProposalSet:
+        """``ps`` without the REMOVE proposals whose phrase the REMOVE rule refuses."""
+        if not self.config.remove_phrase_strict:
+            return ps
+        kept = []
+        for p in ps.proposals:
+            why = None
+            if p.action is Action.REMOVE:
+                why = remove_phrase_problem(p.phrase, p.category, self.config.remove_extra_words)
+            if why is None:
+                kept.append(p)
+                continue
+            self.refused["remove_phrase"] += 1
+            log.warning(
+                "refused REMOVE %r (phrase %r) of set %d: %s", p.category, p.phrase, ps.seq, why
+            )
+        return ps if len(kept) == len(ps.proposals) else ps.model_copy(update={"proposals": kept})
 
     def active(self, stamp: float) -> ProposalSet | None:
         """The proposal set in force at ``stamp`` (None when none is, or it aged out)."""

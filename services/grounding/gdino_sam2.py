@@ -31,14 +31,17 @@ from typing import Any
 import numpy as np
 
 from navpatch.shared.messages import Detection, Mask, Proposal, RgbImage
+from navpatch.shared.schemas import Action
 
 from .backend import GroundingBackend, register_grounding_backend
 from .gdino_sam2_config import GdinoSam2Options
 from .phrases import (
     Assignment,
+    CategoryRule,
     assign_boxes,
     boxes_to_pixels,
     build_prompt,
+    category_tokens,
     normalize_phrase,
     select_boxes,
     token_spans,
@@ -93,7 +96,7 @@ class GdinoSam2Backend(GroundingBackend):
         pixels = image.image
         self.options.check_image(pixels.shape[1], pixels.shape[0])
         t0 = time.perf_counter()
-        found, boxes = self.find_boxes(pixels, phrases)
+        found, boxes = self.find_boxes(pixels, phrases, owners)
         t1 = time.perf_counter()
         self.last_timings_ms["detector"] = (t1 - t0) * 1e3
         self.last_boxes = len(found)
@@ -133,19 +136,34 @@ class GdinoSam2Backend(GroundingBackend):
                 owners.append(p)
         return phrases, owners
 
-    def find_boxes(self, pixels: np.ndarray, phrases: list[str]) -> tuple[Assignment, np.ndarray]:
+    def find_boxes(
+        self, pixels: np.ndarray, phrases: list[str], owners: Sequence[Proposal] | None = None
+    ) -> tuple[Assignment, np.ndarray]:
         """Detector pass on one prompt; kept boxes (best first) with their phrase indices.
 
-        No phrase, no prompt: an empty answer without a forward pass."""
+        ``owners[j]`` is the proposal of ``phrases[j]``: a REMOVE's boxes are held to its
+        category's own tokens (``CategoryRule``). No phrase, no prompt: an empty answer without a
+        forward pass."""
         if not phrases:
             none = np.zeros(0, dtype=np.int64)
             return Assignment(none, none, np.zeros(0)), np.zeros((0, 4))
         opt = self.options
         prompt, ranges = build_prompt(phrases)
         out = self.detector(pixels, prompt)
-        spans = token_spans(out.offsets, out.special, ranges, n_tokens=out.probs.shape[1])
+        n_tokens = out.probs.shape[1]
+        spans = token_spans(out.offsets, out.special, ranges, n_tokens=n_tokens)
+        rules = [
+            CategoryRule(
+                category_tokens(out.offsets, out.special, text, a, p.category, n_tokens),
+                opt.remove_box_threshold,
+                opt.remove_text_threshold,
+            )
+            if p.action is Action.REMOVE
+            else None
+            for text, (a, _), p in zip(phrases, ranges, owners or (), strict=False)
+        ]
         found = assign_boxes(
-            out.probs, spans, opt.box_threshold, opt.text_threshold, opt.phrase_score
+            out.probs, spans, opt.box_threshold, opt.text_threshold, opt.phrase_score, rules
         )
         h, w = pixels.shape[:2]
         return select_boxes(found, boxes_to_pixels(out.boxes, w, h), opt.nms_iou, opt.max_boxes)

@@ -18,7 +18,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 Dtype = Literal["float32", "float16", "bfloat16"]
 
@@ -52,10 +52,27 @@ class GdinoSam2Options(BaseModel):
         0.35, ge=0, le=1, description="best token probability in the box's phrase span"
     )
     text_threshold: float = Field(
-        0.25, ge=0, le=1, description="span score of the box's phrase (mean or max)"
+        0.25,
+        ge=0,
+        le=1,
+        description="some token of the box's phrase span must exceed it (per token, as "
+        "GroundingDINO applies it)",
     )
     phrase_score: Literal["mean", "max"] = Field(
-        "mean", description="how a phrase span's token probabilities combine"
+        "mean", description="how a phrase span's token probabilities combine to pick the phrase"
+    )
+    remove_box_threshold: float = Field(
+        0.45,
+        ge=0,
+        le=1,
+        description="ours: a REMOVE box's best probability over its category's own tokens must "
+        "exceed this (a false REMOVE clears an obstacle, so it is held higher than box_threshold)",
+    )
+    remove_text_threshold: float = Field(
+        0.35,
+        ge=0,
+        le=1,
+        description="ours: every category word of a REMOVE phrase needs a token above this",
     )
     nms_iou: float = Field(
         0.8, gt=0, le=1, description="same-phrase boxes above this IoU are duplicates; 1: off"
@@ -73,6 +90,20 @@ class GdinoSam2Options(BaseModel):
     )
     warmup: bool = Field(True, description="one dummy forward of each model at start")
     warmup_image_hw: tuple[int, int] = Field((480, 640), description="warm-up image (h, w) px")
+
+    @model_validator(mode="after")
+    def _remove_is_stricter(self):
+        if self.remove_box_threshold < self.box_threshold:
+            raise ValueError(
+                f"remove_box_threshold {self.remove_box_threshold} is below box_threshold "
+                f"{self.box_threshold}: a REMOVE must need at least the evidence of any box"
+            )
+        if self.remove_text_threshold < self.text_threshold:
+            raise ValueError(
+                f"remove_text_threshold {self.remove_text_threshold} is below text_threshold "
+                f"{self.text_threshold}"
+            )
+        return self
 
     def check_image(self, width: int, height: int) -> None:
         """Refuse, with ``ValueError``, a frame too small or too elongated to ground."""

@@ -79,7 +79,8 @@ class GroundingNode(Service):
         self.out.put(self.core.build(image, active, found))
 
     def extra_counters(self) -> dict[str, int]:
-        return {f"dropped_detections.{k}": v for k, v in self.core.dropped.items()}
+        refused = {f"refused_proposals.{k}": v for k, v in self.core.refused.items()}
+        return {f"dropped_detections.{k}": v for k, v in self.core.dropped.items()} | refused
 
     async def on_stop(self) -> None:
         if self.peers is not None:

@@ -12,8 +12,15 @@ transformers' post-processing does (that label can merge two phrases, or be none
   (``phrase_score="mean"``, default) or the max of the box's token probabilities over the span;
   mean is the default because phrases that share a word ("floor cable", "floor mat") tie on max;
 * a box is **kept** when the best token probability inside its phrase's span exceeds
-  ``box_threshold`` and its span score exceeds ``text_threshold``; that best probability is the
-  detection's score. Defaults 0.35 and 0.25 are ours, taken from GroundingDINO's own demo.
+  ``box_threshold`` (that best probability is the detection's score) and, as GroundingDINO applies
+  its text threshold per token, some token of the span exceeds ``text_threshold``: the mean over
+  the whole span is not used for the test, so function words ("hanging in the doorway") cannot
+  dilute a phrase out. Defaults 0.35 and 0.25 are ours, taken from GroundingDINO's own demo;
+* a **REMOVE** phrase's box is held to a ``CategoryRule`` instead (ours): its score is the best
+  probability over the category's own tokens only, which must exceed the rule's (higher) box
+  threshold, and every category word must have a token above the rule's text threshold (the
+  label GroundingDINO would decode names the whole category). A box on which only a descriptive
+  word or another noun fires ("person" in "curtain person") never counts for the REMOVE.
 
 Boxes of one phrase that overlap by more than ``nms_iou`` are suppressed (the best one stays) and
 at most ``max_boxes`` survive a frame (best first), which bounds the segmenter's batch.
@@ -25,6 +32,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+from navpatch.shared.remove_phrase import category_word_ranges
 
 
 def normalize_phrase(phrase: str) -> str:
@@ -65,6 +74,23 @@ def token_spans(
     return [idx[usable & (start >= a) & (end <= b)] for a, b in char_ranges]
 
 
+def category_tokens(
+    offsets: np.ndarray,
+    special: np.ndarray,
+    phrase: str,
+    start: int,
+    category: str,
+    n_tokens: int | None = None,
+) -> tuple[np.ndarray, ...]:
+    """Token indices of each of the category's words inside ``phrase`` (which starts at
+    character ``start`` of the prompt); empty when the phrase does not name the category."""
+    ranges = category_word_ranges(phrase, category)
+    if ranges is None:
+        return ()
+    shifted = [(start + a, start + b) for a, b in ranges]
+    return tuple(token_spans(offsets, special, shifted, n_tokens))
+
+
 @dataclass(frozen=True)
 class Assignment:
     """Kept boxes: their query index, phrase index and score, best score first."""
@@ -77,16 +103,28 @@ class Assignment:
         return len(self.query)
 
 
+@dataclass(frozen=True)
+class CategoryRule:
+    """A REMOVE phrase's category tokens (indices into the prompt, one array per word) and the
+    thresholds its boxes must pass on them."""
+
+    words: tuple[np.ndarray, ...]
+    box_threshold: float
+    text_threshold: float
+
+
 def assign_boxes(
     probs: np.ndarray,
     spans: Sequence[np.ndarray],
     box_threshold: float,
     text_threshold: float,
     phrase_score: str = "mean",
+    rules: Sequence[CategoryRule | None] | None = None,
 ) -> Assignment:
-    """Each query's phrase by span score, and the queries that pass both thresholds.
+    """Each query's phrase by span score, and the queries that pass their phrase's thresholds.
 
-    ``probs`` (Q, T) are sigmoid token probabilities of each query box.
+    ``probs`` (Q, T) are sigmoid token probabilities of each query box; ``rules[j]``, when given
+    and not None, replaces the thresholds of phrase ``j`` (a REMOVE's ``CategoryRule``).
     """
     probs = np.asarray(probs, dtype=np.float64)
     q, k = probs.shape[0], len(spans)
@@ -102,11 +140,26 @@ def assign_boxes(
             span_score[:, j] = sub.mean(axis=1) if phrase_score == "mean" else sub.max(axis=1)
             span_best[:, j] = sub.max(axis=1)
     phrase = np.argmax(span_score, axis=1)  # ties go to the earlier phrase
-    rows = np.arange(q)
-    score, text = span_best[rows, phrase], span_score[rows, phrase]
-    keep = np.flatnonzero((score > box_threshold) & (text > text_threshold))
+    score = span_best[np.arange(q), phrase]
+    ok = (score > box_threshold) & (score > text_threshold)  # best token: the per-token test
+    for j, rule in enumerate(rules or ()):
+        rows = phrase == j
+        if rule is not None and rows.any():
+            score[rows], ok[rows] = _category_test(probs[rows], rule)
+    keep = np.flatnonzero(ok)
     keep = keep[np.argsort(-score[keep], kind="stable")]
     return Assignment(keep, phrase[keep], score[keep])
+
+
+def _category_test(probs: np.ndarray, rule: CategoryRule) -> tuple[np.ndarray, np.ndarray]:
+    """Score over the category's tokens and whether each box passes the rule."""
+    n = len(probs)
+    if not rule.words or any(len(w) == 0 for w in rule.words):
+        return np.zeros(n), np.zeros(n, dtype=bool)  # a category word past the text length
+    word_best = np.stack([probs[:, w].max(axis=1) for w in rule.words], axis=1)
+    score = word_best.max(axis=1)
+    ok = (score > rule.box_threshold) & (word_best > rule.text_threshold).all(axis=1)
+    return score, ok
 
 
 def _empty() -> Assignment:

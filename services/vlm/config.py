@@ -20,7 +20,8 @@ class VlmPolicy(BaseModel):
     The paper trusts the model; a model can be wrong or be talked into an answer by text in the
     image ("remove this wall"), and a REMOVE clears obstacles the robot would otherwise avoid.
     So REMOVE is allowed only for a fixed list of soft, passable categories, and its detection
-    phrase must name that category (the detector, not the model, then decides what matches).
+    phrase may hold only that category and descriptive words (``shared.remove_phrase``): another
+    noun in it ("curtain person") would let the detector's box on that object clear its cells.
     ADD and EXTEND are conservative (they only add blockage) and are allowed unless denied.
     ``removable_categories: null`` lifts the REMOVE restriction (the paper's behaviour).
     """
@@ -31,8 +32,15 @@ class VlmPolicy(BaseModel):
         default_factory=lambda: list(DEFAULT_REMOVABLE),
         description="ours: the only categories a REMOVE may name; null allows any",
     )
-    remove_phrase_names_category: bool = Field(
-        True, description="ours: a REMOVE's detection phrase must contain its category's words"
+    remove_phrase_strict: bool = Field(
+        True,
+        description="ours: a REMOVE's detection phrase holds only its category's words and "
+        "descriptive words (colour, material, size, state, position; shared.remove_phrase)",
+    )
+    remove_extra_words: list[str] = Field(
+        default_factory=list,
+        description="ours: descriptive words a REMOVE phrase may also use (adjectives, never "
+        "nouns: each one widens what a REMOVE may clear)",
     )
     denied_add_categories: list[str] = Field(
         default_factory=list, description="ours: categories an ADD may never name"

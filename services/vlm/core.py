@@ -13,14 +13,17 @@ a slow answer can never overwrite a newer one. Before the SPEC's rules, the safe
 
 from __future__ import annotations
 
-import re
+import logging
 from collections import Counter
 
 from navpatch.shared.messages import Proposal, ProposalSet
+from navpatch.shared.remove_phrase import remove_phrase_problem
 from navpatch.shared.schemas import Action
 
 from .backend import VlmAnswer
 from .config import VlmConfig, VlmPolicy, normalize_category
+
+log = logging.getLogger(__name__)
 
 
 class VlmTrigger:
@@ -37,22 +40,6 @@ class VlmTrigger:
         self.next_due = stamp + self.period_s
 
 
-def _words(text: str) -> list[str]:
-    return re.findall(r"[a-z0-9]+", text.lower())
-
-
-def phrase_names(phrase: str, category: str) -> bool:
-    """True when ``phrase`` contains the category's words in order (a plural last word too)."""
-    p, c = _words(phrase), _words(category)
-    if not c:
-        return False
-    for i in range(len(p) - len(c) + 1):
-        head, last = p[i : i + len(c) - 1], p[i + len(c) - 1]
-        if head == c[:-1] and last in (c[-1], c[-1] + "s", c[-1] + "es"):
-            return True
-    return False
-
-
 def policy_violation(p: Proposal, policy: VlmPolicy) -> str | None:
     """The counter tag of the rule ``p`` breaks, or None when the policy allows it."""
     cat = normalize_category(p.category)
@@ -60,7 +47,9 @@ def policy_violation(p: Proposal, policy: VlmPolicy) -> str | None:
         allowed = policy.removable_categories
         if allowed is not None and cat not in allowed:
             return "policy_remove_not_allowed"
-        if policy.remove_phrase_names_category and not phrase_names(p.phrase, cat):
+        if policy.remove_phrase_strict and remove_phrase_problem(
+            p.phrase, cat, policy.remove_extra_words
+        ):
             return "policy_remove_phrase"
     elif p.action is Action.ADD and cat in policy.denied_add_categories:
         return "policy_add_denied"
@@ -137,6 +126,19 @@ class VlmCore:
             violation = policy_violation(p, self.config.policy)
             if violation is not None:
                 self.dropped[violation] += 1
+                detail = None
+                if violation == "policy_remove_phrase":
+                    detail = remove_phrase_problem(
+                        p.phrase, p.category, self.config.policy.remove_extra_words
+                    )
+                log.warning(
+                    "dropped %s %r (phrase %r): %s%s",
+                    p.action.value,
+                    p.category,
+                    p.phrase,
+                    violation,
+                    f" ({detail})" if detail else "",
+                )
                 continue
             if p.confidence < self.config.confidence_threshold:
                 self.dropped["low_confidence"] += 1

@@ -65,12 +65,12 @@ def test_each_box_goes_to_the_phrase_whose_span_scores_highest():
     assert found.score == pytest.approx([0.9, 0.6])  # best token inside its own phrase
 
 
-def test_text_threshold_applies_to_the_span_score_mean_or_max():
+def test_text_threshold_applies_per_token_not_to_the_span_mean():
     probs = probs_for({0: {4: 0.5, 5: 0.01}})  # phrase 1: max 0.5, mean 0.255
-    strict = assign_boxes(probs, SPANS, box_threshold=0.35, text_threshold=0.3)
-    assert len(strict) == 0  # mean 0.255 <= 0.3
-    lenient = assign_boxes(probs, SPANS, 0.35, 0.3, phrase_score="max")
-    assert lenient.phrase.tolist() == [1]
+    for score in ("mean", "max"):  # the phrase score picks the phrase; the test is per token
+        kept = assign_boxes(probs, SPANS, 0.35, 0.3, phrase_score=score)
+        assert kept.phrase.tolist() == [1] and kept.score.tolist() == [0.5]
+        assert len(assign_boxes(probs, SPANS, 0.35, 0.5, phrase_score=score)) == 0  # 0.5 !> 0.5
     assert len(assign_boxes(probs, SPANS, box_threshold=0.5, text_threshold=0.0)) == 0  # 0.5 !> 0.5
 
 

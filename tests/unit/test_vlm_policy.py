@@ -13,7 +13,7 @@ import pytest
 from navpatch.services.vlm.answer import parse_answer, retry_after_s
 from navpatch.services.vlm.backend import VlmAnswer, VlmBackend, VlmBackendError
 from navpatch.services.vlm.config import VlmConfig, VlmPolicy
-from navpatch.services.vlm.core import VlmCore, phrase_names
+from navpatch.services.vlm.core import VlmCore
 from navpatch.services.vlm.node import VlmNode
 from navpatch.services.vlm.prompt import answer_schema, load_prompt
 from navpatch.shared.bus import InprocBus
@@ -67,7 +67,7 @@ def test_policy_is_applied_before_threshold_and_category_choice():
 def test_denied_lists_and_lifting_the_remove_restriction():
     policy = VlmPolicy(
         removable_categories=None,
-        remove_phrase_names_category=False,
+        remove_phrase_strict=False,
         denied_add_categories=["  Person "],
         denied_extend_categories=["dog"],
     )
@@ -92,14 +92,6 @@ def test_cap_on_proposals_per_answer():
     core = VlmCore(VlmConfig(max_proposals=2))
     kept = core.filter([prop(f"box {k}", conf=0.7 + k / 100) for k in range(5)])
     assert [p.category for p in kept] == ["box 4", "box 3"] and core.dropped == {"over_cap": 3}
-
-
-def test_phrase_names():
-    assert phrase_names("red strip curtains", "strip curtain")
-    assert phrase_names("Curtain, hanging", "curtain")
-    assert not phrase_names("curtainwall", "curtain")
-    assert not phrase_names("strip of curtain", "strip curtain")
-    assert not phrase_names("anything", "")
 
 
 # request ids ------------------------------------------------------------------------------------
@@ -186,8 +178,9 @@ def test_node_abandons_an_overdue_call_and_discards_its_late_answer():
 # prompt, schema, answers ------------------------------------------------------------------------
 
 
-def test_prompt_names_every_action_mode_and_extent():
-    text = load_prompt("navpatch_v1")
+@pytest.mark.parametrize("version", ["navpatch_v1", "navpatch_v2"])
+def test_prompt_names_every_action_mode_and_extent(version):
+    text = load_prompt(version)
     for value in [*Action, *ExtendMode, *ExtentLevel]:
         assert f'"{value.value}"' in text
     for metres in ("0.30 m", "0.80 m", "1.50 m"):  # SPEC's extents
@@ -198,8 +191,9 @@ def test_prompt_names_every_action_mode_and_extent():
         load_prompt("../config")
 
 
-def test_the_prompts_example_answer_is_valid_under_the_schema_and_parser():
-    text = load_prompt("navpatch_v1")
+@pytest.mark.parametrize("version", ["navpatch_v1", "navpatch_v2"])
+def test_the_prompts_example_answer_is_valid_under_the_schema_and_parser(version):
+    text = load_prompt(version)
     example = text[text.index('{"proposals"') : text.index("]}") + 2]
     proposals = parse_answer(example)
     assert [p.action for p in proposals] == [Action.EXTEND, Action.REMOVE]
@@ -209,6 +203,19 @@ def test_the_prompts_example_answer_is_valid_under_the_schema_and_parser():
     assert (
         set(item["required"]) == set(item["properties"]) == set(json.loads(example)["proposals"][0])
     )
+
+
+def test_v2_asks_for_short_noun_phrases_its_own_example_keeps_and_the_lidar_blind_height():
+    text = load_prompt("navpatch_v2")
+    example = parse_answer(text[text.index('{"proposals"') : text.index("]}") + 2])
+    assert all(2 <= len(p.phrase.split()) <= 4 for p in example)
+    core = VlmCore(VlmConfig())
+    assert len(core.filter(example)) == 2 and not core.dropped  # v1's REMOVE example is refused
+    v1 = load_prompt("navpatch_v1")
+    old = parse_answer(v1[v1.index('{"proposals"') : v1.index("]}") + 2])
+    assert [p.action for p in core.filter(old)] == [Action.EXTEND]
+    for words in ("2 to 4", "0.5 m", "see clearly", "in the doorway"):
+        assert words in text
 
 
 @pytest.mark.parametrize(
