@@ -6,10 +6,17 @@
 * ``GridStream`` decides, costmap by costmap, between a full grid and an update. An update's
   window is the bounding box of every cell that differs from the last full grid, grown by the
   previous update's window: each update holds every cell changed since the last full grid, so
-  applying updates in order is exact, and so is a late joiner's last full grid (transient-local)
-  followed by the last update. A full grid goes out first, when the grid's geometry changes, when
-  the window would cover more than ``max_update_fraction`` of the grid, and every
-  ``full_period_s`` of sensor time.
+  applying updates in order is exact, and any one of them on top of that full grid is the
+  current map. A full grid goes out first, when the grid's geometry changes, when the window
+  would cover more than ``max_update_fraction`` of the grid, and every ``full_period_s`` of
+  sensor time.
+* Why the cumulative update is sent again ("repeat"): Nav2's StaticLayer (static_layer.cpp,
+  Humble to Rolling) subscribes to ``<map>_updates`` volatile, applies an update at once, but
+  buffers every full grid after its first until its next ``updateBounds``; an update that lands
+  in between is overwritten by that older full grid and, with no further change, stays lost
+  until the next full grid. So while the cumulative window is not empty and nothing changes,
+  the same update goes out again on every costmap for ``repeat_s`` after a full grid, and every
+  ``repeat_s`` after that (also what a layer that joins late, and gets no update history, needs).
 * ``keepout_mask``: for Nav2's keepout filter (applied after every layer, never inflated), ADD and
   EXTEND patch cells 100 and every other cell -1 ("do not touch"); REMOVE cannot be expressed as
   a mask because Nav2's layers combine by maximum.
@@ -131,16 +138,19 @@ class GridStream:
     full_period_s: float = 5.0
     max_update_fraction: float = 0.5
     updates: bool = True
+    repeat_s: float = 1.0
     _grid: GridSpec | None = None
     _full: np.ndarray | None = field(default=None, repr=False)
     _full_stamp: float = 0.0
     _window: tuple[int, int, int, int] | None = None
     _last: np.ndarray | None = field(default=None, repr=False)
+    _sent_stamp: float = 0.0
 
     def step(
         self, grid: GridSpec, occupancy: np.ndarray, stamp_s: float
     ) -> tuple[str, tuple[int, int, int, int] | None]:
-        """``("full", None)``, ``("update", window)`` or ``("none", None)`` for this costmap."""
+        """``("full", None)``, ``("update", window)``, ``("repeat", window)`` (the last update
+        again, nothing changed) or ``("none", None)`` for this costmap."""
         if (
             not self.updates
             or self._full is None
@@ -150,6 +160,9 @@ class GridStream:
         ):
             return self._take_full(grid, occupancy, stamp_s)
         if self._last is not None and np.array_equal(self._last, occupancy):
+            if self._window is not None and self._repeat_due(stamp_s):
+                self._sent_stamp = stamp_s
+                return "repeat", self._window
             return "none", None  # the same values as the last message sent
         window = union(self._window, changed_window(self._full, occupancy))
         if window is None:
@@ -158,7 +171,14 @@ class GridStream:
             return self._take_full(grid, occupancy, stamp_s)
         self._window = window
         self._last = np.array(occupancy, dtype=np.int8, copy=True)
+        self._sent_stamp = stamp_s
         return "update", window
+
+    def _repeat_due(self, stamp_s: float) -> bool:
+        if self.repeat_s <= 0:
+            return False
+        after_full = stamp_s - self._full_stamp <= self.repeat_s
+        return after_full or stamp_s - self._sent_stamp >= self.repeat_s
 
     def _take_full(self, grid: GridSpec, occupancy: np.ndarray, stamp_s: float):
         self._grid = grid

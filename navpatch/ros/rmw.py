@@ -1,10 +1,13 @@
 """Zenoh key expressions of ROS 2 topics: rmw_zenoh's and zenoh-bridge-ros2dds's.
 
-rmw_zenoh (ROS 2 Jazzy, Kilted, Rolling; ``rmw_zenoh_cpp/src/detail/liveliness_utils.cpp``,
-``attachment_helpers.cpp``, ``qos.cpp`` and ``docs/design.md`` of ros2/rmw_zenoh):
+rmw_zenoh (``rmw_zenoh_cpp/src/detail/liveliness_utils.cpp``, ``attachment_helpers.cpp``,
+``qos.cpp``, ``rmw_publisher_data.cpp`` and ``docs/design.md`` of ros2/rmw_zenoh, its humble, jazzy,
+kilted and rolling releases):
 
 * data key: ``<domain>/<topic without its leading and trailing slash>/<dds type>/<type hash>``,
-  e.g. ``0/map/nav_msgs::msg::dds_::OccupancyGrid_/RIHS01_8d34...``;
+  e.g. ``0/map/nav_msgs::msg::dds_::OccupancyGrid_/RIHS01_8d34...``; the hash is the type's
+  RIHS01 hash, except on Humble, whose rmw_zenoh writes the literal ``TypeHashNotSupported`` in
+  keys and tokens alike (``type_hash="none"`` here);
 * liveliness tokens, one per node and one per publisher or subscription, under ``@ros2_lv``::
 
     @ros2_lv/<domain>/<zid>/<nid>/<id>/<kind>/<enclave>/<namespace>/<node>
@@ -24,6 +27,9 @@ rmw_zenoh (ROS 2 Jazzy, Kilted, Rolling; ``rmw_zenoh_cpp/src/detail/liveliness_u
 * attachment of every sample (zenoh-ext serialization, 33 bytes): int64 sequence number (from 1,
   per publisher), int64 source timestamp (ns since the epoch), LEB128 length 16, the 16-byte GID.
   rmw_zenoh drops a sample without one.
+* publisher QoS: congestion control DROP, BLOCK only for RELIABLE + KEEP_ALL; a transient-local
+  publisher is an advanced publisher with a cache of its depth and publisher detection, and when
+  also RELIABLE, sample miss detection with a sporadic heartbeat of 500 ms.
 
 zenoh-bridge-ros2dds: the key is the ROS name without its leading slash, optionally under a
 namespace prefix the bridge was started with; the payload is the same CDR and no attachment.
@@ -43,9 +49,16 @@ ADMIN_SPACE = "@ros2_lv"
 GID_SIZE = 16
 KeyFormat = Literal["rmw_zenoh", "ros2dds"]
 KEY_FORMATS: tuple[str, ...] = ("rmw_zenoh", "ros2dds")
+TypeHashMode = Literal["rihs01", "none"]
+TYPE_HASH_MODES: tuple[str, ...] = ("rihs01", "none")
+TYPE_HASH_NOT_SUPPORTED = "TypeHashNotSupported"
+"""What Humble's rmw_zenoh writes instead of a type hash (its rmw_publisher_data.cpp)."""
+SPORADIC_HEARTBEAT_S = 0.5
+"""rmw_zenoh's SAMPLE_MISS_DETECTION_HEARTBEAT_PERIOD (500 ms), reliable transient-local only."""
 
 _RELIABLE, _BEST_EFFORT = 1, 2
 _TRANSIENT_LOCAL, _VOLATILE = 1, 2
+_KEEP_LAST, _KEEP_ALL = 1, 2
 _DEFAULT_DEPTH = 42
 
 
@@ -56,13 +69,25 @@ class Qos:
     reliable: bool = True
     transient_local: bool = False
     depth: int = 10
+    keep_all: bool = False
 
     def keyexpr(self) -> str:
         """rmw_zenoh's QoS chunk (defaults left empty)."""
         rel = "" if self.reliable else str(_BEST_EFFORT)
         dur = str(_TRANSIENT_LOCAL) if self.transient_local else ""
+        hist = str(_KEEP_ALL) if self.keep_all else ""
         depth = "" if self.depth == _DEFAULT_DEPTH else str(self.depth)
-        return f"{rel}:{dur}:,{depth}:,:,:,,"
+        return f"{rel}:{dur}:{hist},{depth}:,:,:,,"
+
+    @property
+    def blocks(self) -> bool:
+        """rmw_zenoh's congestion control: BLOCK for RELIABLE + KEEP_ALL only, else DROP."""
+        return self.reliable and self.keep_all
+
+    @property
+    def heartbeat_s(self) -> float | None:
+        """The advanced publisher's sporadic heartbeat: reliable transient-local only."""
+        return SPORADIC_HEARTBEAT_S if self.reliable and self.transient_local else None
 
 
 MAP_QOS = Qos(reliable=True, transient_local=True, depth=1)
@@ -99,6 +124,13 @@ def topic_key_any_hash(domain_id: int, topic: str, typename: str) -> str:
     return topic_key(domain_id, topic, typename, "*")
 
 
+def hash_chunk(typename: str, mode: TypeHashMode = "rihs01") -> str:
+    """The type-hash chunk of keys and tokens: RIHS01, or Humble's ``TypeHashNotSupported``."""
+    if mode not in TYPE_HASH_MODES:
+        raise ValueError(f"type hash mode {mode!r}; known: {', '.join(TYPE_HASH_MODES)}")
+    return type_hash(typename) if mode == "rihs01" else TYPE_HASH_NOT_SUPPORTED
+
+
 def bridge_key(topic: str, namespace: str = "") -> str:
     """zenoh-bridge-ros2dds's key of a topic, under the bridge's optional namespace prefix."""
     if not topic.startswith("/"):
@@ -117,6 +149,7 @@ class NodeIdentity:
     namespace: str = "/"
     enclave: str = "/"
     nid: int = 0
+    type_hash: TypeHashMode = "rihs01"
 
     def _prefix(self, entity_id: int, kind: str) -> str:
         return "/".join(
@@ -146,7 +179,7 @@ class NodeIdentity:
                 self._prefix(entity_id, kind),
                 mangle(topic),
                 mangle(dds_type(typename)),
-                mangle(type_hash(typename)),
+                mangle(hash_chunk(typename, self.type_hash)),
                 qos.keyexpr(),
             )
         )
@@ -180,17 +213,23 @@ class TopicNames:
     key_format: KeyFormat = "rmw_zenoh"
     domain_id: int = 0
     namespace: str = ""
+    type_hash: TypeHashMode = "rihs01"
 
     def __post_init__(self) -> None:
         if self.key_format not in KEY_FORMATS:
             raise ValueError(f"key format {self.key_format!r}; known: {', '.join(KEY_FORMATS)}")
+        hash_chunk("std_msgs/msg/String", self.type_hash)  # refuses an unknown mode
 
     def publish_key(self, topic: str, typename: str) -> str:
         if self.key_format == "rmw_zenoh":
-            return topic_key(self.domain_id, topic, typename)
+            return topic_key(self.domain_id, topic, typename, hash_chunk(typename, self.type_hash))
         return bridge_key(topic, self.namespace)
 
     def subscribe_key(self, topic: str, typename: str) -> str:
-        if self.key_format == "rmw_zenoh":
-            return topic_key_any_hash(self.domain_id, topic, typename)
-        return bridge_key(topic, self.namespace)
+        """rihs01: any hash chunk (a robot of another distribution still gets through); none:
+        exactly Humble's ``TypeHashNotSupported``."""
+        if self.key_format != "rmw_zenoh":
+            return bridge_key(topic, self.namespace)
+        if self.type_hash == "none":
+            return topic_key(self.domain_id, topic, typename, TYPE_HASH_NOT_SUPPORTED)
+        return topic_key_any_hash(self.domain_id, topic, typename)

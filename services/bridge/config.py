@@ -75,6 +75,10 @@ class RosConfig(_Section):
 
     enabled: bool = Field(True, description="publish the corrected costmap as ROS 2 messages")
     key_format: Literal["rmw_zenoh", "ros2dds"] = "rmw_zenoh"
+    type_hash: Literal["rihs01", "none"] = Field(
+        "rihs01", description="rmw_zenoh keys and tokens: the RIHS01 type hash (Jazzy and later) "
+        "or none, Humble's literal TypeHashNotSupported (inputs then match only that)"
+    )  # fmt: skip
     domain_id: int = Field(0, ge=0, le=232, description="ROS_DOMAIN_ID (rmw_zenoh keys)")
     namespace: str = Field("", description="zenoh-bridge-ros2dds key prefix (its --namespace)")
     node_name: str = Field("navpatch_bridge", pattern=r"^[A-Za-z][A-Za-z0-9_]*$")
@@ -87,6 +91,11 @@ class RosConfig(_Section):
     max_update_fraction: float = Field(
         0.5, gt=0, le=1, description="ours: a window larger than this part of the grid: full"
     )
+    update_repeat_s: float = Field(
+        1.0, ge=0, description="ours: the cumulative update is sent again on every costmap for "
+        "this long after a full grid, and this often while nothing changes (Nav2's StaticLayer "
+        "drops an update that lands before it applies a buffered full grid); 0: never"
+    )  # fmt: skip
     keepout: bool = Field(
         False, description="publish the keepout mask (ADD/EXTEND cells) and its filter info"
     )

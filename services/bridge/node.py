@@ -5,7 +5,8 @@ Out, for every corrected ``Costmap``:
 * the navpatch ``OccupancyGrid`` on ``bridge/costmap`` (Nav2's cost-to-occupancy values);
 * with ``ros.enabled``, ROS 2 CDR for Nav2 (``navpatch.ros.grids``): a full
   ``nav_msgs/OccupancyGrid`` or a ``map_msgs/OccupancyGridUpdate`` window as ``GridStream``
-  decides, and with ``ros.keepout`` the keepout mask of the active ADD/EXTEND patches (sent when
+  decides (the cumulative window sent again while nothing changes, for Nav2's StaticLayer), and
+  with ``ros.keepout`` the keepout mask of the active ADD/EXTEND patches (sent when
   it changes) and its ``CostmapFilterInfo`` (sent at start; every one transient-local).
 
 In, with ``ros.ingest.enabled``: the robot's sensor topics through ``IngestCore`` onto the
@@ -57,7 +58,9 @@ class BridgeNode(Service):
         self.on(keys.costmap, Costmap, self.on_costmap, latest_only=True)
         ros = config.ros
         self.link = ros_link(bus, ros) if ros.enabled or ros.ingest.enabled else None
-        self.stream = grids.GridStream(ros.full_grid_period_s, ros.max_update_fraction, ros.updates)
+        self.stream = grids.GridStream(
+            ros.full_grid_period_s, ros.max_update_fraction, ros.updates, ros.update_repeat_s
+        )
         self.ros_out: dict[str, Any] = {}
         self.patches: PatchSet | None = None
         self.grid = None
@@ -117,9 +120,11 @@ class BridgeNode(Service):
         if kind == "full":
             msg = grids.occupancy_grid(costmap.grid, occupancy, costmap.stamp, frame)
             self._ros_put("grid", msg, GRID)
-        elif kind == "update":
+        elif kind in ("update", "repeat"):  # repeat: the same window again (StaticLayer)
             msg = grids.grid_update(occupancy, window, costmap.stamp, frame)
             self._ros_put("update", msg, UPDATE)
+            if kind == "repeat":
+                self.counters["ros.update_repeat"] += 1
         self._publish_mask(costmap.stamp)
 
     def on_patch_set(self, patches: PatchSet) -> None:

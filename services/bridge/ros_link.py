@@ -5,12 +5,14 @@
 * ``ZenohRosLink`` on a ``ZenohBus`` session. rmw_zenoh format: a node liveliness token (NN), one
   token per publisher (MP) and subscription (MS) so that ``ros2 topic list`` / ``ros2 topic
   info`` show NavPatch, and rmw_zenoh's attachment (sequence number, timestamp, GID) on every
-  sample. Transient-local topics (maps, the keepout mask, its filter info) are zenoh-ext advanced
-  publishers with a cache of their depth, publisher detection and sporadic heartbeats, as
-  rmw_zenoh declares them, so an advanced subscriber with history that joins late gets the last
-  grid; a transient-local input (``/tf_static``) is an advanced subscriber with history.
+  sample. Publishers take rmw_zenoh's QoS (``rmw_publisher_data.cpp``): congestion control DROP
+  for KEEP_LAST (every topic here; BLOCK only for RELIABLE + KEEP_ALL), and transient-local
+  topics (maps, the keepout mask, its filter info) are zenoh-ext advanced publishers with a cache
+  of their depth, publisher detection and, when reliable, a 0.5 s sporadic heartbeat, so an
+  advanced subscriber with history that joins late gets the last grid and one that missed the
+  last sample recovers it; a transient-local input (``/tf_static``) is an advanced subscriber
+  with history. ``type_hash: none`` writes Humble's ``TypeHashNotSupported`` in keys and tokens.
   ros2dds format: the same publishers on the bridge's keys, without tokens or attachments.
-  Maps are published with BLOCK congestion control, sensors subscribed to as they come.
 * ``InprocRosLink`` on an in-process bus: the same keys and payloads on that bus (no tokens,
   no cache), so the node runs unchanged in one process for tests and replays.
 
@@ -36,9 +38,6 @@ from navpatch.shared.bus import Bus, Inbox, Subscription
 from .config import RosConfig
 
 log = logging.getLogger(__name__)
-HEARTBEAT_PERIOD_S = 1.0
-"""ours: sporadic heartbeat of reliable transient-local publishers (lets subscribers recover a
-missed last sample)."""
 
 RawHandler = Callable[[str, bytes], None]
 
@@ -64,7 +63,9 @@ class RosLink(ABC):
     def __init__(self, bus: Bus, config: RosConfig):
         self.bus = bus
         self.config = config
-        self.names = TopicNames(config.key_format, config.domain_id, config.namespace)
+        self.names = TopicNames(
+            config.key_format, config.domain_id, config.namespace, config.type_hash
+        )
 
     @abstractmethod
     def publisher(self, topic: RosTopic) -> RosPublisher: ...
@@ -108,22 +109,26 @@ class _ZenohPublisher(RosPublisher):
         self.topic, self.key = topic, key
         self._gid = gid(token_key) if token_key else None
         self._seq = itertools.count(1)
-        cc = zenoh.CongestionControl.BLOCK if topic.qos.reliable else zenoh.CongestionControl.DROP
-        if topic.qos.transient_local:
-            # rmw_zenoh adds miss detection to reliable transient-local publishers; it also
-            # makes zenoh-ext sequence samples by number (by timestamp, a session without
-            # timestamping refuses to declare the publisher), so every cache here has it
-            miss = zenoh.ext.MissDetectionConfig(sporadic_heartbeat=HEARTBEAT_PERIOD_S)
+        qos = topic.qos
+        cc = zenoh.CongestionControl.BLOCK if qos.blocks else zenoh.CongestionControl.DROP
+        rel = zenoh.Reliability.RELIABLE if qos.reliable else zenoh.Reliability.BEST_EFFORT
+        if qos.transient_local:
+            # rmw_zenoh: miss detection with a sporadic heartbeat for reliable ones only. A
+            # best-effort cache still gets miss detection (no heartbeat): it makes zenoh-ext
+            # sequence samples by number; by timestamp, a session without timestamping
+            # refuses to declare the publisher
+            miss = zenoh.ext.MissDetectionConfig(heartbeat=None, sporadic_heartbeat=qos.heartbeat_s)
             self._pub = zenoh.ext.declare_advanced_publisher(
                 link.session,
                 key,
                 congestion_control=cc,
-                cache=zenoh.ext.CacheConfig(topic.qos.depth),
+                reliability=rel,
+                cache=zenoh.ext.CacheConfig(qos.depth),
                 publisher_detection=True,
                 sample_miss_detection=miss,
             )
         else:
-            self._pub = link.session.declare_publisher(key, congestion_control=cc)
+            self._pub = link.session.declare_publisher(key, congestion_control=cc, reliability=rel)
         link.entities.append(self._pub)
 
     def put(self, cdr: bytes) -> None:
@@ -144,7 +149,11 @@ class ZenohRosLink(RosLink):
         self.node: NodeIdentity | None = None
         if config.key_format == "rmw_zenoh":
             self.node = NodeIdentity(
-                config.domain_id, str(session.info.zid()), config.node_name, config.node_namespace
+                config.domain_id,
+                str(session.info.zid()),
+                config.node_name,
+                config.node_namespace,
+                type_hash=config.type_hash,
             )
             self._token(self.node.node_token())
 

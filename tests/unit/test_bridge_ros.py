@@ -94,16 +94,20 @@ def test_full_grid_then_updates_and_the_keepout_mask_on_rmw_zenoh_keys():
     out, counters = asyncio.run(go())
     assert len(out[K.occupancy_grid]) == 3  # the navpatch grid of every costmap, as before
     assert decode(out[K.occupancy_grid][1], OccupancyGrid).data[3, 4] == 100
-    assert len(out[grid_key]) == 1 and len(out[update_key]) == 1  # third costmap: no change
+    # third costmap, no change but within update_repeat_s of the full grid: the update again
+    assert len(out[grid_key]) == 1 and len(out[update_key]) == 2
     _, full = grid_from_msg(deserialize(out[grid_key][0], GRID_T))
-    update = deserialize(out[update_key][0], UPDATE_T)
+    update, again = (deserialize(raw, UPDATE_T) for raw in out[update_key])
     assert (update.x, update.y, update.width, update.height) == (4, 3, 3, 3)
+    assert (again.x, again.y, again.width, again.height) == (4, 3, 3, 3)
+    assert np.array_equal(again.data, update.data)
     rebuilt = apply_update(full, update)
     assert rebuilt[3, 4] == rebuilt[5, 6] == 100 and (rebuilt != 0).sum() == 2
     assert len(out[mask_key]) == 1  # the same mask twice: sent once
     _, mask = grid_from_msg(deserialize(out[mask_key][0], GRID_T))
     assert mask[2, 7] == 100 and (mask == -1).sum() == mask.size - 1
-    assert counters["ros.grid"] == 1 and counters["ros.update"] == 1 and counters["ros.mask"] == 1
+    assert counters["ros.grid"] == 1 and counters["ros.update"] == 2 and counters["ros.mask"] == 1
+    assert counters["ros.update_repeat"] == 1
 
 
 def test_ros2dds_keys_and_no_ros_side_when_disabled():
