@@ -81,6 +81,23 @@ class Pose(Message):
     pose: Transform
 
 
+class CameraView(Model):
+    """Where a camera stood and looked, on the map's ground plane: its optical centre and the
+    heading of its optical axis (navpatch-plus compares views to know when a phrase is stale)."""
+
+    x_m: FiniteFloat
+    y_m: FiniteFloat
+    yaw_rad: FiniteFloat
+
+
+class ViewChange(Model):
+    """How far a detection frame's camera view lies from the view of the VLM image its proposals
+    came from: the heading difference (wrapped, absolute) and the distance moved."""
+
+    heading_rad: float = Field(ge=0.0, le=np.pi + 1e-9)
+    distance_m: float = Field(ge=0.0)
+
+
 # vlm ---------------------------------------------------------------------------------------------
 
 
@@ -112,6 +129,9 @@ class ProposalSet(Message):
     valid_from: FiniteFloat = Field(description="sensor time from which the set applies")
     source: str = "scripted"
     proposals: list[Proposal] = Field(max_length=64)
+    view: CameraView | None = Field(
+        None, description="the camera view of the image the VLM saw (None: pose unknown)"
+    )
 
     @model_validator(mode="after")
     def _one_per_category(self):
@@ -170,6 +190,9 @@ class Detections(Message):
     intrinsics: Intrinsics = Field(description="of the RGB image (depth is aligned to it)")
     camera_extrinsic: Transform = Field(description="camera optical frame pose in base_link")
     proposal_seq: int = Field(ge=-1, description="proposal set used; -1 when none was active")
+    proposal_view: CameraView | None = Field(
+        None, description="the proposal set's camera view (ProposalSet.view), passed along"
+    )
     detections: list[Detection] = Field(max_length=256)
 
     @model_validator(mode="after")
@@ -265,6 +288,9 @@ class ObservationSet(Message):
     image_seq: int = Field(ge=0)
     robot_xy: tuple[FiniteFloat, FiniteFloat]
     observations: list[InstanceObservation]
+    view_change: ViewChange | None = Field(
+        None, description="this frame's view against its proposals' (None: either is unknown)"
+    )
 
 
 # patches ----------------------------------------------------------------------------------------
