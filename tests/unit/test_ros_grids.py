@@ -1,5 +1,7 @@
 """The corrected costmap for Nav2: Nav2's occupancy table cell for cell through CDR, update
-windows that rebuild the map exactly (in order, and for a late joiner), the keepout mask."""
+windows that rebuild the map exactly (in order, and any one on top of the last full grid), the
+cumulative update sent again while nothing changes, the keepout mask. How Nav2's StaticLayer
+takes the stream: test_ros_static_layer."""
 
 from __future__ import annotations
 
@@ -68,7 +70,7 @@ def test_changed_window():
     assert changed_window(a, b) == (1, 1, 3, 3)
 
 
-def test_grid_stream_updates_rebuild_the_map_in_order_and_for_a_late_joiner():
+def test_grid_stream_updates_rebuild_the_map_in_order_and_each_on_the_last_full_grid():
     grid = GridSpec("map", 0.05, 0.0, 0.0, 40, 30)
     rng = np.random.default_rng(3)
     occ = np.zeros(grid.shape, np.int8)
@@ -92,8 +94,8 @@ def test_grid_stream_updates_rebuild_the_map_in_order_and_for_a_late_joiner():
         msg = grid_update(occ, window, k * 0.2, "map")
         live, last_update = apply_update(live, msg), msg
         assert np.array_equal(live, occ)  # applying every update in order is exact
-        late = apply_update(last_full, last_update)  # transient-local: last full + last update
-        assert np.array_equal(late, occ)
+        alone = apply_update(last_full, last_update)  # cumulative: one update is enough
+        assert np.array_equal(alone, occ)
 
 
 def test_grid_stream_sends_full_grids_when_it_must():
@@ -115,6 +117,29 @@ def test_grid_stream_sends_full_grids_when_it_must():
     only_full = GridStream(updates=False)
     only_full.step(grid, big, 0.0)
     assert only_full.step(grid, big, 0.2)[0] == "full"
+
+
+def test_grid_stream_repeats_the_cumulative_update_after_a_full_grid_and_periodically():
+    grid = GridSpec("map", 0.05, 0.0, 0.0, 10, 10)
+    occ = np.zeros(grid.shape, np.int8)
+    changed = occ.copy()
+    changed[4, 5] = 100
+    s = GridStream(full_period_s=5.0, repeat_s=1.0)
+    assert s.step(grid, occ, 0.0)[0] == "full"
+    assert s.step(grid, occ, 0.25) == ("none", None)  # no update yet: nothing to repeat
+    assert s.step(grid, changed, 0.5) == ("update", (5, 4, 1, 1))
+    # within repeat_s of the full grid: every costmap, the same window again
+    assert [s.step(grid, changed, t) for t in (0.75, 1.0)] == [("repeat", (5, 4, 1, 1))] * 2
+    assert s.step(grid, changed, 1.25) == ("none", None)  # 0.25 s after the last one sent
+    assert s.step(grid, changed, 1.75) == ("none", None)
+    assert s.step(grid, changed, 2.0) == ("repeat", (5, 4, 1, 1))  # every repeat_s after
+    assert s.step(grid, changed, 2.5) == ("none", None)
+    assert s.step(grid, changed, 5.0)[0] == "full"  # the window starts again from nothing
+    assert s.step(grid, changed, 5.25) == ("none", None)
+    off = GridStream(full_period_s=5.0, repeat_s=0.0)
+    off.step(grid, occ, 0.0)
+    off.step(grid, changed, 0.5)
+    assert [off.step(grid, changed, t)[0] for t in (0.75, 2.0, 3.0)] == ["none"] * 3
 
 
 def _patch(action: str, cells, instance_id: int) -> Patch:
