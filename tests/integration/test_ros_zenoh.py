@@ -3,10 +3,13 @@
 rmw_zenoh format, the bridge as its own process: its liveliness tokens are in the ROS graph, a
 subscriber that joins late (an advanced subscriber with history, as rmw_zenoh declares a
 transient-local subscription) gets the last full grid and the last update, which together are
-the current map, and the filter info published at start; every sample carries rmw_zenoh's
-attachment with the publisher's GID; sensor topics published the way rmw_zenoh publishes them
-come out on the pipeline's keys, and garbage is counted. zenoh-bridge-ros2dds format: the node
-in this process, plain keys, no tokens, the late joiner still served.
+the current map (Nav2's StaticLayer subscribes to updates volatile and gets only the grid: see
+test_ros_static_layer), and the filter info published at start; every sample carries
+rmw_zenoh's attachment with the publisher's GID; sensor topics published the way rmw_zenoh
+publishes them come out on the pipeline's keys, and garbage is counted. Humble
+(``type_hash: none``): TypeHashNotSupported in keys and tokens, DROP publishers.
+zenoh-bridge-ros2dds format: the node in this process, plain keys, no tokens, the late joiner
+still served.
 """
 
 from __future__ import annotations
@@ -144,7 +147,7 @@ def test_rmw_zenoh_bridge_process_serves_late_joiners_tokens_and_ingest(tmp_path
     ms = {t.split("/")[9] for t in tokens if "/MS/" in t}
     assert {"%points", "%tf", "%tf_static", "%camera%color%image_raw"} <= ms
 
-    # the late joiner: the last full grid plus the last update is the current map
+    # a transient-local late joiner: the last full grid plus the last update is the map
     key, payload, att = grids_[-1]
     assert key == grid_key
     seq, stamp_ns, source_gid = parse_attachment(att)
@@ -242,3 +245,54 @@ def test_ros2dds_keys_over_zenoh_without_tokens():
     assert (data == 100).sum() == 12
     assert tokens == []
     assert json.dumps(config.ros.model_dump())  # the section serializes (effective config)
+
+
+def test_humble_type_hash_in_keys_and_tokens_and_rmw_zenoh_publisher_qos():
+    """type_hash: none, as Humble's rmw_zenoh: TypeHashNotSupported in every data key and token
+    the bridge declares, inputs matched on that key only; publishers DROP (KEEP_LAST)."""
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    ingest = {"enabled": True, "pose_source": "odometry"}
+    config = BridgeConfig(ros={"type_hash": "none", "full_grid_period_s": 100.0,
+                               "ingest": ingest})  # fmt: skip
+    humble_grid = "0/navpatch/costmap/nav_msgs::msg::dds_::OccupancyGrid_/TypeHashNotSupported"
+    odom = "0/odom/nav_msgs::msg::dds_::Odometry_/"
+
+    async def go():
+        router = ZenohBus(ZenohSettings(mode="router", connect=[], listen=[endpoint]))
+        client = ZenohBus(ZenohSettings(mode="client", connect=[endpoint]))
+        node = BridgeNode(client, K, config)
+        try:
+            await node.start()
+            pub = router.publisher(K.costmap, reliable=True)
+            await asyncio.sleep(0.3)
+            pub.put(encode(costmap(0, 1.0, 5)))
+            for hash_ in ("TypeHashNotSupported", type_hash("nav_msgs/msg/Odometry")):
+                router.session.put(odom + hash_, b"\x00\x01\x00\x00garbage")
+            await asyncio.sleep(0.4)
+            late = Late(router.session, humble_grid)
+            samples = await asyncio.to_thread(late.wait, 1)
+            tokens = [str(r.ok.key_expr) for r in router.session.liveliness().get("@ros2_lv/**")
+                      if r.ok]  # fmt: skip
+            late.sub.undeclare()
+            ccs = {w: p._pub.congestion_control for w, p in node.ros_out.items()}
+            return samples, tokens, ccs, dict(node.counters)
+        finally:
+            await node.on_stop()
+            await client.close()
+            await router.close()
+
+    samples, tokens, ccs, counters = asyncio.run(go())
+    assert samples[0][0] == humble_grid
+    assert parse_attachment(samples[0][2])[0] == 1
+    entities = [t for t in tokens if "/MP/" in t or "/MS/" in t]
+    assert entities and all(t.split("/")[11] == "TypeHashNotSupported" for t in entities)
+    assert not any("RIHS01" in t for t in tokens)
+    grid_token = next(t for t in entities if "/MP/" in t and "%navpatch%costmap/" in t)
+    assert grid_token.endswith(
+        "/navpatch_bridge/%navpatch%costmap/nav_msgs::msg::dds_::OccupancyGrid_/"
+        "TypeHashNotSupported/:1:,1:,:,:,,"
+    )
+    assert parse_attachment(samples[0][2])[2] == gid(grid_token)
+    assert ccs and all(cc == zenoh.CongestionControl.DROP for cc in ccs.values())
+    assert counters["rejected"] == counters["rejected.bad_cdr"] == 1  # the Humble key only
