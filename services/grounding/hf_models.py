@@ -14,6 +14,9 @@ when it is constructed, so no other service ever loads torch.
   processor does: resize to the model's square input, rescale, ImageNet-normalize (mean and std
   from the folder's ``preprocessor_config.json`` when present), scale boxes to the input size, and
   bilinearly upsample the low-resolution mask logits to the image size before thresholding.
+  Box coordinates stay float32 up to the prompt encoder's sine/cosine features even when the
+  model runs in half precision (``float32_positions``): bfloat16 holds 8 significant bits, so a
+  1024 px corner would move by up to 2 px and lose the prompt encoder's +0.5 pixel-centre shift.
 """
 
 from __future__ import annotations
@@ -105,8 +108,10 @@ class Segmenter:
     ):
         self.device, self.dtype = device, dtype
         self.mask_threshold = float(mask_threshold)
-        model = Sam2Model.from_pretrained(path, local_files_only=True, dtype=dtype)
-        self.model = model.to(device).eval()
+        model = Sam2Model.from_pretrained(path, local_files_only=True, dtype=torch.float32)
+        positions = float32_positions(model, dtype)
+        self.model = model.to(device=device, dtype=dtype).eval()
+        positions()
         self.input_size = int(self.model.config.prompt_encoder_config.image_size)
         pre = _read_json(Path(path) / "preprocessor_config.json")
         shape = (1, 3, 1, 1)
@@ -133,11 +138,34 @@ class Segmenter:
             return np.zeros((0, height, width), dtype=bool)
         scale = np.array([width, height, width, height], dtype=np.float64)
         boxes = np.asarray(boxes_px, dtype=np.float64) * (self.input_size / scale)
-        boxes_t = torch.as_tensor(boxes[None], dtype=self.dtype, device=self.device)
+        boxes_t = torch.as_tensor(boxes[None], dtype=torch.float32, device=self.device)
         out = self.model(image_embeddings=embedding, input_boxes=boxes_t, multimask_output=False)
         low = out.pred_masks[0, :, :1].float()  # (N, 1, h, w) logits
         full = F.interpolate(low, size=(height, width), mode="bilinear", align_corners=False)
         return (full[:, 0] > self.mask_threshold).cpu().numpy()
+
+
+def float32_positions(model: Sam2Model, dtype: torch.dtype):
+    """Keep SAM's random-Fourier position encoders in float32 under a half-precision model.
+
+    Call it on the float32 model before casting it to ``dtype``, and the returned function after:
+    the box prompts' encoder (``prompt_encoder.shared_embedding``: pixel-centre shift, scaling to
+    [-1, 1], projection, sine and cosine) and the image-wide grid's (``shared_image_embedding``)
+    then compute in float32 from the checkpoint's float32 projection, and only their outputs are
+    cast to ``dtype`` for the mask decoder. transformers casts the coordinates to the projection's
+    dtype, so without this a bfloat16 model rounds every box corner to 8 significant bits.
+    """
+    modules = (model.prompt_encoder.shared_embedding, model.shared_image_embedding)
+    kept = [m.positional_embedding.detach().clone().float() for m in modules]
+
+    def restore() -> None:
+        if dtype == torch.float32:
+            return
+        for m, weights in zip(modules, kept, strict=True):
+            m.positional_embedding = weights.to(m.positional_embedding.device)
+            m.register_forward_hook(lambda _m, _args, out: out.to(dtype))
+
+    return restore
 
 
 def _read_json(path: Path) -> dict:
