@@ -42,6 +42,7 @@ from .pool import (  # noqa: F401 - re-exported: the ablation's public names
 )
 from .report import layout_key, write_report
 from .trial import CONFIGURATIONS, TrialSpec
+from .trialspec import KNOWN_CONFIGURATIONS
 
 DEFAULT_TIMEOUT_S = BENCH_TIMEOUT_S  # sim seconds
 
@@ -87,10 +88,10 @@ def plan_trials(
     timeout_s: float = DEFAULT_TIMEOUT_S,
 ) -> list[TrialTask]:
     """The grid, trial index outermost so that a partial run covers every cell evenly."""
-    unknown = [c for c in configurations if c not in CONFIGURATIONS]
+    unknown = [c for c in configurations if c not in KNOWN_CONFIGURATIONS]
     if unknown or not configurations:
         raise ValueError(
-            f"configurations {unknown or '[]'}: choose from {', '.join(CONFIGURATIONS)}"
+            f"configurations {unknown or '[]'}: choose from {', '.join(KNOWN_CONFIGURATIONS)}"
         )
     if trials < 1:
         raise ValueError("trials must be >= 1")

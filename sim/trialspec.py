@@ -25,7 +25,24 @@ from .metrics import TrialRecord
 from .truth import FrameTruth, ObjectTruth
 from .world import SimWorld
 
-CONFIGURATIONS = ("frame-wise", "quality-only", "temporal-only", "navpatch", "geometric-only")
+CONFIGURATIONS = (
+    "frame-wise",
+    "quality-only",
+    "temporal-only",
+    "navpatch",
+    "geometric-only",
+    "navpatch-plus",
+)
+"""The default ablation: the paper's four strategies, the geometric baseline, and ours."""
+PLUS_ABLATIONS: dict[str, dict[str, Any]] = {
+    "plus-no-view": {"patches": {"view_trust": False}, "vlm": {"enabled": False}},
+    "plus-no-distance": {"patches": {"distance_weight": False}},
+    "plus-no-route": {"patches": {"route_critical": False}},
+    "plus-no-conflicts": {"patches": {"conflicts": False}},
+}
+"""navpatch-plus with one mechanism off (``plus-no-view`` also stops the VLM's view trigger),
+for the per-mechanism ablation (``--configs``)."""
+KNOWN_CONFIGURATIONS = (*CONFIGURATIONS, *PLUS_ABLATIONS)
 HEARTBEAT_PERIOD_S = 0.2
 """Wall-clock heartbeat period of the service processes: the final counters wait for one."""
 
@@ -89,8 +106,9 @@ class TrialResult:
 
 def trial_config(spec: TrialSpec, layout: Layout, out: Path, truth: str, link=None):
     """(world, configuration dict) of one trial: sim backends, the layout's static map."""
-    if spec.configuration not in CONFIGURATIONS:
-        raise ValueError(f"unknown configuration {spec.configuration!r}; known: {CONFIGURATIONS}")
+    if spec.configuration not in KNOWN_CONFIGURATIONS:
+        known = ", ".join(KNOWN_CONFIGURATIONS)
+        raise ValueError(f"unknown configuration {spec.configuration!r}; known: {known}")
     world = SimWorld(layout)
     grid, costs = world.static_map()
     map_yaml = write_map(out / f"{layout.name}_map.yaml", grid, costs)
@@ -98,6 +116,9 @@ def trial_config(spec: TrialSpec, layout: Layout, out: Path, truth: str, link=No
     if spec.error_overrides:
         options["params"] = dict(spec.error_overrides)
     strategy = "navpatch" if spec.configuration == "geometric-only" else spec.configuration
+    ablated = PLUS_ABLATIONS.get(spec.configuration, {})
+    if ablated:
+        strategy = "navpatch-plus"
     config = {
         "service": {"heartbeat_period_s": HEARTBEAT_PERIOD_S},
         # the paper's VLM output goes unfiltered: the safety policy (ours) is lifted, so every
@@ -106,9 +127,10 @@ def trial_config(spec: TrialSpec, layout: Layout, out: Path, truth: str, link=No
             "backend": "sim",
             "backend_options": options,
             "policy": {"removable_categories": None, "remove_phrase_strict": False},
+            **({"view_trigger": ablated["vlm"]} if "vlm" in ablated else {}),
         },
         "grounding": {"backend": "sim", "backend_options": options, "remove_phrase_strict": False},
-        "patches": {"strategy": strategy},
+        "patches": {"strategy": strategy, **({"plus": ablated["patches"]} if ablated else {})},
         "fusion": {
             "map_yaml": str(map_yaml),
             "apply_patches": spec.configuration != "geometric-only",

@@ -10,12 +10,68 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-STRATEGY_NAMES = ("frame-wise", "quality-only", "temporal-only", "navpatch")
-"""The four patch-update strategies of the paper's ablation, by their configuration names."""
+STRATEGY_NAMES = ("frame-wise", "quality-only", "temporal-only", "navpatch", "navpatch-plus")
+"""The four patch-update strategies of the paper's ablation, and ours beyond it (``plus``)."""
 
 TOLERANCE = 1e-9
 """Slack of every threshold comparison, so that a value that lands exactly on a threshold on the
 0.05 m lattice (0.20 m = 4 cells, 0.15 m = 3 cells) is not lost to floating-point rounding."""
+
+
+class PlusConfig(BaseModel):
+    """Ours: the mechanisms of ``navpatch-plus`` (``plus.py``), each switchable so its share can
+    be measured; all numbers are ours, reasoned in their descriptions, none fitted."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    view_trust: bool = Field(True, description="weigh down detections of a stale phrase")
+    view_heading_rad: float = Field(
+        0.6, gt=0, description="a frame's camera turned more than this from the VLM's image: stale"
+    )
+    view_distance_m: float = Field(
+        1.5, gt=0, description="or moved more than this from where the VLM's image was taken"
+    )
+    stale_weight: float = Field(
+        0.34,
+        ge=0,
+        le=1,
+        description="weight factor of a stale phrase's detection (0.34: about "
+        "three agreeing frames instead of one; 0 ignores them)",
+    )
+    distance_weight: bool = Field(True, description="weigh down far and small detections")
+    full_weight_mask_px: int = Field(
+        600,
+        gt=0,
+        description="masks of at least this many pixels weigh fully (4 x the sim "
+        "detector's recall-50 % area, 150 px: below it detections are unreliable)",
+    )
+    full_weight_range_m: float = Field(
+        3.0, gt=0, description="objects within this range weigh fully; beyond, range_full / range"
+    )
+    min_distance_factor: float = Field(0.25, gt=0, le=1, description="floor of each factor")
+    route_critical: bool = Field(True, description="stronger evidence for passage-closing patches")
+    robot_radius_m: float = Field(
+        0.25, gt=0, description="free space narrower than the robot is no passage"
+    )
+    passage_margin_m: float = Field(
+        1.0, gt=0, description="the window around a region in which passages are compared"
+    )
+    critical_evidence_factor: float = Field(
+        2.0, ge=1, description="a region that closes (or opens) a passage needs this x E_min"
+    )
+    critical_lifetime_s: float = Field(
+        10.0, gt=0, description="and is revoked this long after its last update (not 20 s)"
+    )
+    conflicts: bool = Field(True, description="resolve ADD/EXTEND-vs-REMOVE overlaps by evidence")
+    conflict_overlap: float = Field(
+        0.3, gt=0, le=1, description="overlap (share of the smaller patch) that is a conflict"
+    )
+    conflict_window_s: float = Field(
+        5.0, gt=0, description="evidence of each side: its summed weights over this window"
+    )
+    conflict_margin: float = Field(
+        1.5, ge=1, description="the weaker side is revoked when the other has this x its evidence"
+    )
 
 
 class PatchConfig(BaseModel):
@@ -89,6 +145,10 @@ class PatchConfig(BaseModel):
     )
     lifetime_s: float = Field(
         20.0, gt=0, description="s; REVOKE a patch this long after its last valid update (paper)"
+    )
+    plus: PlusConfig = Field(
+        default_factory=PlusConfig,
+        description="ours: navpatch-plus's mechanisms (that strategy only)",
     )
     instance_timeout_s: float = Field(
         3.0,

@@ -22,8 +22,6 @@ order check, because the pose stream runs ahead of observation sets by the detec
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping
-from dataclasses import asdict, dataclass
 from typing import Any
 
 from navpatch.shared.messages import (
@@ -39,7 +37,9 @@ from navpatch.shared.schemas import PatchEventKind
 from .association import Query, Reference, associate
 from .config import TOLERANCE, PatchConfig
 from .confirm import is_truncated
+from .counters import PatchCounters
 from .evidence import Sample
+from .passage import StaticBlocked
 from .strategies import Intake, IntakeKind, make_strategy
 from .track import PatchState, Track
 
@@ -64,51 +64,12 @@ class StampOutOfOrder(PatchError):
         super().__init__("stamp_out_of_order", detail)
 
 
-@dataclass
-class PatchCounters(Mapping[str, int]):
-    """What the node publishes; PUR = observations_changed / observations_routed (SPEC).
-
-    A read-only mapping of counter name to count, so ``dict(counters)`` is the published form.
-    """
-
-    observations_routed: int = 0  # accepted observations assigned to an instance (new or not)
-    observations_changed: int = 0  # routed observations that produced a COMMIT or REPLACE
-    quality_rejected_associated: int = 0
-    quality_rejected_unmatched: int = 0
-    observations_ignored: int = 0  # no usable region at all
-    instances_created: int = 0
-    candidates_forgotten: int = 0
-    commits: int = 0
-    replaces: int = 0
-    revokes: int = 0
-
-    @property
-    def pur(self) -> float:
-        """Patch update rate over the observations routed so far (0 before any)."""
-        routed = self.observations_routed
-        return self.observations_changed / routed if routed else 0.0
-
-    def as_dict(self) -> dict[str, int]:
-        return asdict(self)
-
-    def __getitem__(self, name: str) -> int:
-        if name not in self.__dataclass_fields__:
-            raise KeyError(name)
-        return getattr(self, name)
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(self.__dataclass_fields__)
-
-    def __len__(self) -> int:
-        return len(self.__dataclass_fields__)
-
-
 class PatchCore:
     """Instances, their evidence and patches, updated by observation sets in stamp order."""
 
-    def __init__(self, config: PatchConfig | None = None):
+    def __init__(self, config: PatchConfig | None = None, static: StaticBlocked | None = None):
         self.config = config or PatchConfig()
-        self.strategy = make_strategy(self.config.strategy, self.config)
+        self.strategy = make_strategy(self.config.strategy, self.config, static)
         self.tracks: dict[int, Track] = {}
         self.counters = PatchCounters()
         self._next_id = 1
@@ -126,6 +87,7 @@ class PatchCore:
         # expire
         events = self._expire(stamp)
         # intake
+        self.strategy.begin_frame(obs_set)
         observations = obs_set.observations
         intakes = [self.strategy.intake(obs) for obs in observations]
         usable = [i for i, it in enumerate(intakes) if it.kind is not IntakeKind.IGNORED]
@@ -153,6 +115,8 @@ class PatchCore:
             event = self._valid_update(track, obs, intake, stamp)
             if event is not None:
                 events.append(event)
+        for iid, reason in self.strategy.settle(self.tracks, stamp):  # plus: conflicts
+            events.append(self._revoke(iid, stamp, reason))
         return events, self.patch_set(stamp, obs_set.image_seq)
 
     def tick(self, stamp: float) -> list[PatchEvent]:
@@ -192,13 +156,16 @@ class PatchCore:
             track = self.tracks[iid]
             if track.patch is not None:
                 if stamp >= track.patch.expires_at - TOLERANCE:
-                    events.append(_event(stamp, PatchEventKind.REVOKE, track, "lifetime_expired"))
-                    self.counters.revokes += 1
-                    del self.tracks[iid]
+                    events.append(self._revoke(iid, stamp, "lifetime_expired"))
             elif stamp - track.last_accepted_at >= self.config.instance_timeout_s - TOLERANCE:
                 self.counters.candidates_forgotten += 1
                 del self.tracks[iid]
         return events
+
+    def _revoke(self, iid: int, stamp: float, reason: str) -> PatchEvent:
+        event = _event(stamp, PatchEventKind.REVOKE, self.tracks.pop(iid), reason)
+        self.counters.revokes += 1
+        return event
 
     def _new_track(self, obs: InstanceObservation, intake: Intake, stamp: float) -> Track:
         track = Track(
@@ -220,7 +187,7 @@ class PatchCore:
         sample = Sample(stamp, intake.region, intake.weight, anchor, is_truncated(obs))
         change = self.strategy.advance(track, sample)
 
-        expires_at = stamp + self.config.lifetime_s
+        expires_at = stamp + self.strategy.lifetime_s(track)
         if track.patch is not None:  # every valid update refreshes the lifetime
             track.patch.updated_at, track.patch.expires_at = stamp, expires_at
         if change is None:
@@ -262,11 +229,11 @@ class PatchCore:
         }
 
     @classmethod
-    def restore(cls, data: dict[str, Any]) -> PatchCore:
-        """A core in the state a ``snapshot`` recorded."""
+    def restore(cls, data: dict[str, Any], static: StaticBlocked | None = None) -> PatchCore:
+        """A core in the state a ``snapshot`` recorded (``static``: as for the constructor)."""
         if data.get("version") != SNAPSHOT_VERSION:
             raise PatchError("snapshot_version", f"expected {SNAPSHOT_VERSION}")
-        core = cls(PatchConfig(**data["config"]))
+        core = cls(PatchConfig(**data["config"]), static)
         core._next_id, core._seq = int(data["next_id"]), int(data["seq"])
         core._newest_update, core._newest_tick = data["newest_update"], data["newest_tick"]
         core.counters = PatchCounters(**data["counters"])

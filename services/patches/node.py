@@ -21,6 +21,7 @@ from navpatch.shared.service import Rejected, Service
 
 from .config import PatchConfig
 from .core import PatchCore, StampOutOfOrder
+from .passage import StaticBlocked
 from .persist import load_snapshot, save_snapshot
 
 log = logging.getLogger(__name__)
@@ -29,11 +30,14 @@ log = logging.getLogger(__name__)
 class PatchNode(Service):
     name = "patches"
 
-    def __init__(self, bus: Bus, keys: Keys, config: PatchConfig, **kw):
+    def __init__(
+        self, bus: Bus, keys: Keys, config: PatchConfig, static: StaticBlocked | None = None, **kw
+    ):
         super().__init__(bus, keys, **kw)
         self.snapshot_path = config.snapshot_path
-        restored = load_snapshot(self.snapshot_path, config) if self.snapshot_path else None
-        self.core = restored or PatchCore(config)
+        path = self.snapshot_path
+        restored = load_snapshot(path, config, static) if path else None
+        self.core = restored or PatchCore(config, static)
         self.restored = restored is not None
         if restored is not None:
             stamps = [s for s in (restored._newest_update, restored._newest_tick) if s is not None]

@@ -39,7 +39,7 @@ def _algorithm(config: PatchConfig | dict) -> dict:
     return data
 
 
-def load_snapshot(path: str | Path, config: PatchConfig) -> PatchCore | None:
+def load_snapshot(path: str | Path, config: PatchConfig, static=None) -> PatchCore | None:
     """The core saved at ``path`` under ``config``; None when there is none or it cannot be used."""
     path = Path(path)
     if not path.exists():
@@ -49,7 +49,7 @@ def load_snapshot(path: str | Path, config: PatchConfig) -> PatchCore | None:
         if _algorithm(data.get("config", {})) != _algorithm(config):
             raise ValueError("taken under another configuration")
         data["config"] = config.model_dump()
-        core = PatchCore.restore(data)
+        core = PatchCore.restore(data, static)
     except (ValueError, KeyError, TypeError) as exc:
         aside = path.with_name(path.name + ".rejected")
         os.replace(path, aside)

@@ -28,7 +28,7 @@ from enum import Enum
 from typing import ClassVar
 
 from navpatch.shared.grid import Region
-from navpatch.shared.messages import InstanceObservation, RegionMsg
+from navpatch.shared.messages import InstanceObservation, ObservationSet, RegionMsg
 from navpatch.shared.schemas import PatchEventKind
 
 from .config import TOLERANCE, PatchConfig
@@ -92,6 +92,20 @@ class UpdateStrategy(ABC):
 
     def __init__(self, config: PatchConfig):
         self.config = config
+        self.confirm_config = config  # the numbers a confirmation uses (plus: per instance)
+
+    def begin_frame(self, obs_set: ObservationSet) -> None:
+        """Called once per observation set, before its observations' intake (plus reads the
+        frame's view change and robot position)."""
+        return None
+
+    def lifetime_s(self, track: Track) -> float:
+        """How long the instance's patch lives after its last valid update."""
+        return self.config.lifetime_s
+
+    def settle(self, tracks: dict[int, Track], stamp: float) -> list[tuple[int, str]]:
+        """Committed instances to revoke (id, reason) once a frame is processed; none here."""
+        return []
 
     @abstractmethod
     def intake(self, obs: InstanceObservation) -> Intake:
@@ -160,7 +174,7 @@ class _TemporalMaintenance(UpdateStrategy, ABC):
 
     def advance(self, track: Track, sample: Sample) -> Change | None:
         if track.patch is None:
-            track.window, found = confirm(track.window, sample, self.config)
+            track.window, found = confirm(track.window, sample, self.confirm_config)
             if found is None:
                 return None
             track.window = EvidenceWindow()
@@ -169,7 +183,7 @@ class _TemporalMaintenance(UpdateStrategy, ABC):
             )
         if not substantially_different(sample.region, track.patch.region, self.config):
             return None  # hold: the patch is kept, the caller refreshes its lifetime
-        track.replacement, found = confirm(track.replacement, sample, self.config)
+        track.replacement, found = confirm(track.replacement, sample, self.confirm_config)
         if found is None:
             return None
         written = replacement(found, track.patch, track.action, self.config)
@@ -221,11 +235,16 @@ STRATEGIES: dict[str, type[UpdateStrategy]] = {
 }
 
 
-def make_strategy(name: str, config: PatchConfig) -> UpdateStrategy:
-    """The registered strategy called ``name``, built with ``config``."""
+def make_strategy(name: str, config: PatchConfig, static=None) -> UpdateStrategy:
+    """The strategy called ``name``, built with ``config``; ``static`` (a ``StaticBlocked``)
+    is the static map navpatch-plus's route-critical test reads."""
+    from .plus import NavPatchPlus  # it builds on NavPatch, defined above
+
+    if name == NavPatchPlus.name:
+        return NavPatchPlus(config, static)
     try:
         cls = STRATEGIES[name]
     except KeyError:
-        valid = ", ".join(STRATEGIES)
+        valid = ", ".join([*STRATEGIES, NavPatchPlus.name])
         raise ValueError(f"unknown strategy {name!r}; valid strategies: {valid}") from None
     return cls(config)
