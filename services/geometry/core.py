@@ -5,11 +5,13 @@ candidates per modality; then the clusters of every candidate set of the frame i
 (camera frame, distances to the camera; one pass because the voxel search costs mostly its fixed
 overhead, see ``linking``); then per detection, region per action in the map (REMOVE from LiDAR
 only) -> quality -> admission. Frame-wide work is done once: the scan is transformed and
-projected once, and a depth image aligned to the camera needs no transform at all.
-``GeometryCore`` wraps it with ``FrameSync``: each push may complete waiting detection frames and
-returns the finished ``ObservationSet`` messages, one per processed ``Detections`` (also when it
-holds no detection). No I/O, no clock: the node feeds decoded messages and publishes what comes
-back.
+projected once, and a depth image aligned to the camera needs no transform at all. The set
+also says how far the frame's camera view (synced pose, then the camera extrinsic) lies from the
+view of the VLM image its proposals came from (``view_change``, ``shared.view``), so that
+navpatch-plus can tell a stale phrase. ``GeometryCore`` wraps it with ``FrameSync``: each push
+may complete waiting detection frames and returns the finished ``ObservationSet`` messages, one
+per processed ``Detections`` (also when it holds no detection). No I/O, no clock: the node feeds
+decoded messages and publishes what comes back.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from navpatch.shared.messages import (
     Pose,
 )
 from navpatch.shared.schemas import MAP_LIMIT_M, Action, Modality, Transform
+from navpatch.shared.view import view_change, view_of
 
 from .cluster import Clusters, euclidean_clusters_many
 from .config import GeometryConfig
@@ -233,12 +236,14 @@ def observe(
             zip(detections.detections, masks, candidates, strict=True)
         )
     ]
+    then = detections.proposal_view
     return ObservationSet(
         stamp=detections.stamp,
         frame_id="map",
         image_seq=detections.image_seq,
         robot_xy=(float(robot_xy[0]), float(robot_xy[1])),
         observations=observations,
+        view_change=None if then is None else view_change(view_of(frame.T_map_cam), then),
     )
 
 

@@ -122,5 +122,6 @@ class GroundingCore:
             intrinsics=image.intrinsics,
             camera_extrinsic=image.extrinsic,
             proposal_seq=proposals.seq if proposals is not None else -1,
+            proposal_view=proposals.view if proposals is not None else None,
             detections=kept,
         )
