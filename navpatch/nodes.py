@@ -33,6 +33,12 @@ def build_vlm_backend(settings: NavPatchSettings):
     return VLM_BACKENDS[cfg.backend](**cfg.backend_options)
 
 
+def vlm_config(settings: NavPatchSettings):
+    """The VLM's configuration with ``view_trigger.enabled: null`` decided by the patch
+    strategy (on for navpatch-plus, SPEC's fixed period for the others)."""
+    return settings.vlm.resolved(settings.patches.strategy)
+
+
 def build_grounding_backend(settings: NavPatchSettings):
     from navpatch.services.grounding import (  # noqa: F401 - register them; no torch import
         gdino_sam2,
@@ -58,7 +64,8 @@ def build_node(name: str, bus: Bus, settings: NavPatchSettings, worker: str = "0
     if name == "vlm":
         from navpatch.services.vlm.node import VlmNode
 
-        return VlmNode(bus, keys, settings.vlm, build_vlm_backend(settings), **kw)
+        config = vlm_config(settings)
+        return VlmNode(bus, keys, config, build_vlm_backend(settings), **kw)
     if name == "grounding":
         from navpatch.services.grounding.node import GroundingNode
 

@@ -90,6 +90,8 @@ class TrialRecord:
     ``curtain_ok`` is None when the layout's route holds no curtain to pass; ``objects`` may carry
     the run's ground truth (with its per-run visibility) so a list of records is self-contained.
     ``stage_ms`` maps a stage name to that run's per-call durations in milliseconds.
+    ``vlm_requests`` / ``vlm_early_requests``: images sent to the VLM (those the view change
+    brought early), over ``sensor_time_s`` of sensor time (0: not recorded).
     """
 
     layout: str
@@ -109,6 +111,14 @@ class TrialRecord:
     no_path: bool = False
     ended_by: str = ""
     chain: Mapping[str, Any] | None = None
+    vlm_requests: int = 0
+    vlm_early_requests: int = 0
+    sensor_time_s: float = 0.0
+
+    @property
+    def vlm_calls_per_min(self) -> float | None:
+        """VLM requests per minute of sensor time (None when the time was not recorded)."""
+        return 60.0 * self.vlm_requests / self.sensor_time_s if self.sensor_time_s > 0 else None
 
     def _failure(self, strict: bool) -> str | None:
         if self.collided:

@@ -2,9 +2,10 @@
 ``ablation.md``.
 
 The JSON is the record (every rate with the counts it was pooled from, per configuration and
-per layout, the runtime medians, the effective configuration and the error models of the
-simulation); the markdown is rendered from that JSON alone, so it can be regenerated from a
-stored result. Paper figures are kept as fractions, like ours; the markdown shows percentages.
+per layout, the VLM's calls per minute, the runtime medians, the effective configuration and
+the error models of the simulation); the markdown is rendered from that JSON alone, so it can
+be regenerated from a stored result. Paper figures are kept as fractions, like ours; the
+markdown shows percentages.
 """
 
 from __future__ import annotations
@@ -83,6 +84,23 @@ def _chains(records: Sequence[TrialRecord]) -> dict[str, Any]:
     return summarise([r.chain for r in failed]) | {"failed_without_chain": missing}
 
 
+def vlm_calls(records: Sequence[TrialRecord]) -> dict[str, Any]:
+    """The VLM's request rate pooled over ``records`` (those that recorded their sensor time):
+    requests (early ones among them) per minute of sensor time, and the highest trial's rate;
+    the paper's budget is one request per 5 s, 12 a minute."""
+    timed = [r for r in records if r.sensor_time_s > 0]
+    minutes = sum(r.sensor_time_s for r in timed) / 60.0
+    requests = sum(r.vlm_requests for r in timed)
+    return {
+        "trials": len(timed),
+        "requests": requests,
+        "early_requests": sum(r.vlm_early_requests for r in timed),
+        "sensor_min": minutes,
+        "calls_per_min": requests / minutes if minutes > 0 else None,
+        "trial_max_calls_per_min": max((r.vlm_calls_per_min for r in timed), default=None),
+    }
+
+
 def build_report(
     records: Sequence[TrialRecord],
     *,
@@ -116,6 +134,7 @@ def build_report(
         },
         "runtime_ms": {n: runtime_medians(r for r in records if r.config == n) for n in configs},
         "runtime_drawn": list(DRAWN_STAGES),
+        "vlm_calls": {n: vlm_calls([r for r in records if r.config == n]) for n in configs},
         "metrics": {"match_tolerance_m": tol, "one_to_one": one_to_one, "pooled": True},
         "failure_chains": {
             n: summarise([r.chain for r in records if r.config == n and not r.success])
@@ -130,7 +149,9 @@ def build_report(
             {"layout": r.layout, "config": r.config, "seed": r.seed, "failure": r.failure}
             | {"failure_physical": r.failure_physical, "failure_kind": r.failure_kind}
             | {"intrusions": _jsonable(list(r.intrusions)), "chain": _jsonable(r.chain)}
-            | {"counts": c.as_dict()}
+            | {"counts": c.as_dict(), "vlm_calls_per_min": r.vlm_calls_per_min}
+            | {"vlm_requests": r.vlm_requests, "vlm_early_requests": r.vlm_early_requests}
+            | {"sensor_time_s": r.sensor_time_s}
             for r, c in zip(records, counts, strict=True)
         ],
         "config": _jsonable(config) if config is not None else {},

@@ -4,8 +4,9 @@ can be regenerated from a stored ``ablation.json``.
 Tables: the configurations beside the paper (SR strict and FCR per event are the paper's
 columns; SR physical, FCR per patch and keep-out intrusions are ours only), the per-layout
 table, the failure chains per configuration (kinds, no-path causes, labels of blocking and
-involved patches), and the runtime medians with the simulated models' drawn latencies labelled
-"(drawn)". The first lines name the commit and the command that produced the file.
+involved patches), the VLM's calls per minute against the paper's 0.2 Hz budget, and the
+runtime medians with the simulated models' drawn latencies labelled "(drawn)". The first lines
+name the commit and the command that produced the file.
 """
 
 from __future__ import annotations
@@ -90,6 +91,25 @@ def _chains(report: Mapping[str, Any]) -> list[str]:
     return [*lines, ""]
 
 
+def _vlm_calls(report: Mapping[str, Any]) -> list[str]:
+    calls = report.get("vlm_calls") or {}
+    if not calls:  # a report written before calls were counted
+        return []
+    lines = [
+        "## VLM calls (requests per minute of sensor time; the paper's 0.2 Hz is 12 a minute)",
+        "",
+        "| configuration | trials | requests | early | sensor min | calls/min | max trial |",
+        "|" + " --- |" * 7,
+    ]
+    for name, c in calls.items():
+        rate, top = c.get("calls_per_min"), c.get("trial_max_calls_per_min")
+        cells = [name, str(c["trials"]), str(c["requests"]), str(c["early_requests"])]
+        cells.append(f"{c['sensor_min']:.1f}")
+        cells += ["-" if v is None else f"{v:.2f}" for v in (rate, top)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
 def _runtime(report: Mapping[str, Any]) -> list[str]:
     paper = report["paper"]
     drawn = set(report.get("runtime_drawn", DRAWN_STAGES))
@@ -154,6 +174,6 @@ def render_markdown(report: Mapping[str, Any]) -> str:
             ref = paper_layout(lay) if n == PAPER_LAYOUT_CONFIG else None
             rows.append((f"{lay} / {n}", e, ref))
     lines += _table("layout / configuration", rows)
-    lines += ["", *_chains(report), *_runtime(report)]
+    lines += ["", *_chains(report), *_vlm_calls(report), *_runtime(report)]
     lines += ["Effective configuration and error models: see `ablation.json`.", ""]
     return "\n".join(lines)

@@ -37,12 +37,14 @@ from typing import Any
 import numpy as np
 import yaml
 
+from navpatch.nodes import vlm_config
 from navpatch.services.patches.config import TOLERANCE
-from navpatch.services.vlm.core import VlmTrigger
+from navpatch.services.vlm.trigger import make_trigger
 from navpatch.settings import load_settings
 from navpatch.shared.codec import encode
 from navpatch.shared.keys import Keys
 from navpatch.shared.schemas import Transform
+from navpatch.shared.view import camera_view
 
 from . import perception  # noqa: F401 - registers the "sim" backends
 from .collision import ShapeSet, check
@@ -130,6 +132,9 @@ class ClosedLoop:
             observations_changed=counters["observations_changed"],
             stage_ms=outcome["stage_ms"],
             objects=tuple(self._objects(outcome["seen"])),
+            vlm_requests=outcome["vlm_requests"],
+            vlm_early_requests=outcome["vlm_early_requests"],
+            sensor_time_s=outcome["t"],
         )
         chain = outcome["log"].chain(
             record,
@@ -169,7 +174,10 @@ class ClosedLoop:
         pubs = {
             key: pipe.bus.publisher(key, reliable=True) for key in (k.pose, k.lidar, k.depth, k.rgb)
         }
-        trigger, rate = VlmTrigger(self.settings.vlm.period_s), self.settings.fusion.publish_rate_hz
+        # the VLM's own trigger, fed what the VLM node sees (the pose sent with the frame), tells
+        # which steps owe a ProposalSet; it also counts the VLM's requests for calls per minute
+        trigger = make_trigger(vlm_config(self.settings))
+        rate = self.settings.fusion.publish_rate_hz
         start = self.layout.start
         robot = Robot(start.x_m, start.y_m, math.radians(start.yaw_deg))
         nav = NavigationController()
@@ -210,8 +218,9 @@ class ClosedLoop:
                     frame_truth(self.world, seq, t, inst, depth.depth_m, np.array([x, y]), yaw)
                 )
                 pubs[k.depth].put(encode(depth))
-                if trigger.due(t):
-                    trigger.fire(t)
+                view = camera_view(pose.pose, rgb.extrinsic)
+                if trigger.due(t, view):
+                    trigger.fire(t, view)
                     proposals += 1
                 pubs[k.rgb].put(encode(rgb))
                 due.frame_seq, seq = seq, seq + 1
@@ -297,6 +306,8 @@ class ClosedLoop:
             "costmap": costmap,
             "patch_set": patch_set,
             "inset": inset,
+            "vlm_requests": trigger.requests,
+            "vlm_early_requests": trigger.early,
         }
 
 

@@ -55,6 +55,48 @@ class VlmPolicy(BaseModel):
         return None if v is None else [normalize_category(c) for c in v if c.strip()]
 
 
+VIEW_AWARE_STRATEGIES = ("navpatch-plus",)
+"""Patch strategies that use view-aware proposals: ``view_trigger.enabled: null`` means on for
+these and off for every other (the paper's four keep SPEC's fixed 5 s period)."""
+
+
+class ViewTriggerConfig(BaseModel):
+    """Ours (navpatch-plus): ask the VLM again early when the camera's view has moved on, and
+    less often while it stands still, within a mean budget of the paper's 0.2 Hz.
+
+    A request (periodic or early) needs a token of a bucket on sensor time that refills at
+    ``budget_hz`` up to ``burst`` tokens (full at start): over any window of T seconds at most
+    ``burst + budget_hz * T`` requests go out, so a burst is allowed and a sustained rise is not.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    enabled: bool | None = Field(
+        None,
+        description="ours: null = on exactly when patches.strategy is navpatch-plus; false keeps "
+        "SPEC's fixed period_s schedule",
+    )
+    heading_rad: float = Field(
+        0.5, gt=0, description="ours: optical-axis heading change that counts as a new view"
+    )
+    position_m: float = Field(
+        1.0, gt=0, description="ours: optical-centre displacement that counts as a new view"
+    )
+    min_interval_s: float = Field(
+        2.0, ge=0, description="ours: least sensor time between two requests"
+    )
+    idle_period_s: float = Field(
+        10.0,
+        gt=0,
+        description="ours: periodic interval while the view stays within the thresholds of the "
+        "last request's image (period_s applies while the view is unknown)",
+    )
+    budget_hz: float = Field(
+        0.2, gt=0, description="ours: token refill rate, the mean request rate's ceiling (SPEC)"
+    )
+    burst: int = Field(2, ge=1, description="ours: tokens the bucket holds (requests in a burst)")
+
+
 class VlmConfig(BaseModel):
     """Periodic scene understanding (SPEC row "vlm")."""
 
@@ -81,3 +123,20 @@ class VlmConfig(BaseModel):
         description="ours: wall seconds past a backend's own deadline before the node abandons "
         "the call (its late answer is then discarded)",
     )
+    pose_tolerance_s: float = Field(
+        0.1,
+        gt=0,
+        description="ours: nearest robot pose allowed for an image's camera view when no two "
+        "poses bracket its stamp (beyond it the view is unknown: ProposalSet.view is null)",
+    )
+    view_trigger: ViewTriggerConfig = Field(
+        default_factory=ViewTriggerConfig, description="ours: view-aware request schedule"
+    )
+
+    def resolved(self, strategy: str) -> VlmConfig:
+        """This configuration with ``view_trigger.enabled`` decided for patch ``strategy``."""
+        if self.view_trigger.enabled is not None:
+            return self
+        on = strategy in VIEW_AWARE_STRATEGIES
+        trigger = self.view_trigger.model_copy(update={"enabled": on})
+        return self.model_copy(update={"view_trigger": trigger})

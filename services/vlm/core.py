@@ -9,6 +9,10 @@ Ours: each request gets an id and only the answer to the request in flight is ac
 to a request already given up (failed, or abandoned past its deadline) is stale and discarded, so
 a slow answer can never overwrite a newer one. Before the SPEC's rules, the safety policy
 (``VlmPolicy``) drops what no answer may ask for; every drop is counted in ``dropped``.
+
+When to ask is the trigger's (``trigger``: SPEC's period, or navpatch-plus's view-aware schedule,
+``trigger.py``); the published set carries the camera view of the image the VLM saw
+(``ProposalSet.view``), which the node knows from the robot pose.
 """
 
 from __future__ import annotations
@@ -16,28 +20,17 @@ from __future__ import annotations
 import logging
 from collections import Counter
 
-from navpatch.shared.messages import Proposal, ProposalSet
+from navpatch.shared.messages import CameraView, Proposal, ProposalSet
 from navpatch.shared.remove_phrase import remove_phrase_problem
 from navpatch.shared.schemas import Action
 
 from .backend import VlmAnswer
 from .config import VlmConfig, VlmPolicy, normalize_category
+from .trigger import VlmTrigger, make_trigger
+
+__all__ = ["VlmCore", "VlmTrigger", "policy_violation"]
 
 log = logging.getLogger(__name__)
-
-
-class VlmTrigger:
-    """The periodic trigger: the first frame, then every ``period_s`` of sensor time."""
-
-    def __init__(self, period_s: float):
-        self.period_s = period_s
-        self.next_due: float | None = None
-
-    def due(self, stamp: float) -> bool:
-        return self.next_due is None or stamp >= self.next_due - 1e-9
-
-    def fire(self, stamp: float) -> None:
-        self.next_due = stamp + self.period_s
 
 
 def policy_violation(p: Proposal, policy: VlmPolicy) -> str | None:
@@ -63,7 +56,7 @@ class VlmCore:
 
     def __init__(self, config: VlmConfig):
         self.config = config
-        self.trigger = VlmTrigger(config.period_s)
+        self.trigger = make_trigger(config)
         self.pending: int | None = None
         self.next_request = 0
         self.seq = 0
@@ -74,17 +67,22 @@ class VlmCore:
     def in_flight(self) -> bool:
         return self.pending is not None
 
-    def begin_request(self, stamp: float) -> int | None:
-        """The id of a new request for the frame at ``stamp``, or None when none is due."""
-        if self.in_flight or not self.trigger.due(stamp):
+    def begin_request(self, stamp: float, view: CameraView | None = None) -> int | None:
+        """The id of a new request for the frame at ``stamp`` (camera ``view``, None when
+        unknown), or None when none is due."""
+        if self.in_flight or not self.trigger.due(stamp, view):
             return None
-        self.trigger.fire(stamp)
+        self.trigger.fire(stamp, view)
         self.pending, self.next_request = self.next_request, self.next_request + 1
         return self.pending
 
-    def should_request(self, stamp: float) -> bool:
+    def should_request(self, stamp: float, view: CameraView | None = None) -> bool:
         """True when a frame at ``stamp`` should go to the VLM (and marks the request)."""
-        return self.begin_request(stamp) is not None
+        return self.begin_request(stamp, view) is not None
+
+    def request_counters(self) -> dict[str, int]:
+        """Requests sent so far, and how many of them the view change brought early."""
+        return {"requests": self.trigger.requests, "requests_early": self.trigger.early}
 
     def request_failed(self, request_id: int | None = None) -> None:
         """Give up the request ``request_id`` (default: the one in flight)."""
@@ -98,10 +96,12 @@ class VlmCore:
         frame_id: str,
         source: str,
         request_id: int | None = None,
+        view: CameraView | None = None,
     ) -> ProposalSet | None:
         """The new active ``ProposalSet``, or None for a stale answer (counted, discarded).
 
-        ``request_id`` None means the request in flight (callers that run one at a time).
+        ``request_id`` None means the request in flight (callers that run one at a time);
+        ``view`` is the camera view of the image the answer is about.
         """
         if request_id is not None and request_id != self.pending:
             self.dropped["stale_answer"] += 1
@@ -115,6 +115,7 @@ class VlmCore:
             valid_from=image_stamp + max(0.0, answer.latency_s),
             source=source,
             proposals=kept,
+            view=view,
         )
         self.seq += 1
         return self.active

@@ -7,6 +7,13 @@ failed (``rejected.backend_deadline``) so the next period may ask again, and the
 answer, if it ever comes, reaches the core with its old request id and is discarded as stale. A
 failed answer publishes nothing: the previous proposal set stays until it ages out. The new
 proposal set is published reliably: it replaces the previous one whole.
+
+The node also keeps a few seconds of robot poses (base_link in the map) so that it knows the
+camera view of each image at its stamp (``shared.view``: the pose interpolated at the stamp, then
+the image's extrinsic); the trigger reads it (navpatch-plus asks again early when the view has
+moved on) and the published set carries the view of the image the VLM saw, or None when no pose
+within ``pose_tolerance_s`` is known. The pose stream is published before the images of the same
+stamp, so the view of an image is that of the pose sent with it.
 """
 
 from __future__ import annotations
@@ -17,8 +24,10 @@ from functools import partial
 
 from navpatch.shared.bus import Bus
 from navpatch.shared.keys import Keys
-from navpatch.shared.messages import RgbImage
+from navpatch.shared.messages import CameraView, Pose, RgbImage
 from navpatch.shared.service import Service
+from navpatch.shared.timeline import PoseHistory
+from navpatch.shared.view import camera_view
 
 from .backend import VlmAnswer, VlmBackend, VlmBackendError
 from .config import VlmConfig
@@ -35,13 +44,21 @@ class VlmNode(Service):
         self.config = config
         self.core = VlmCore(config)
         self.backend = backend
+        self.poses = PoseHistory(tolerance_s=config.pose_tolerance_s)
         self.out = self.output(keys.proposals, reliable=True)
+        self.on(keys.pose, Pose, self.poses.add, capacity=256)
         self.on(keys.rgb, RgbImage, self.on_image, latest_only=True)
+
+    def view_at(self, image: RgbImage) -> CameraView | None:
+        """The camera view of ``image`` at its stamp, or None when the pose there is unknown."""
+        pose = self.poses.at(image.stamp)
+        return None if pose is None else camera_view(pose, image.extrinsic)
 
     async def on_image(self, image: RgbImage) -> None:
         self.check_order("rgb", image.stamp)
         self.last_stamp = image.stamp
-        request = self.core.begin_request(image.stamp)
+        view = self.view_at(image)
+        request = self.core.begin_request(image.stamp, view)
         if request is None:
             return
         call = asyncio.get_running_loop().run_in_executor(None, self.backend.propose, image)
@@ -54,8 +71,9 @@ class VlmNode(Service):
         except Exception:
             self.core.request_failed(request)
             raise
+        source = self.backend.answer_source
         published = self.core.accept(
-            answer, image.stamp, image.frame_id, self.backend.answer_source, request_id=request
+            answer, image.stamp, image.frame_id, source, request_id=request, view=view
         )
         if published is not None:
             self.out.put(published)
@@ -82,6 +100,7 @@ class VlmNode(Service):
 
     def extra_counters(self) -> dict[str, int]:
         counters = {f"dropped_proposals.{k}": v for k, v in self.core.dropped.items()}
+        counters.update(self.core.request_counters())
         counters.update({f"backend.{k}": v for k, v in self.backend.stats().items()})
         return counters
 

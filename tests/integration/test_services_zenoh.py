@@ -16,7 +16,7 @@ from navpatch.shared.zenoh_bus import ZenohBus
 pytestmark = pytest.mark.integration
 K = Keys("robot0")
 INPUTS = {
-    "vlm": [K.rgb],
+    "vlm": [K.rgb, K.pose],
     "grounding": [K.rgb, K.proposals],
     "geometry": [K.lidar, K.depth, K.pose, K.detections],
     "patches": [K.observations, K.pose],
