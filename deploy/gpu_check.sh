@@ -16,7 +16,11 @@
 #   2. the defaults (GroundingDINO float32, SAM 2.1 bfloat16) for 1, 4 and 8 phrases, masks
 #      compared with float32; its 4-phrase median is held against the 40 ms H100 target;
 #   3. SAM 2.1 in float32 (the precision baseline), 4 phrases;
-#   4. SAM 2.1 in float16, 4 phrases, masks compared with float32.
+#   4. SAM 2.1 in float16, 4 phrases, masks compared with float32;
+#   5. the speed-lever sweep (--sweep levers), 4 phrases: TF32, detector bfloat16, torch
+#      preprocessing on the GPU, shortest edge 600 and 480, SAM's image encoder on its own CUDA
+#      stream, torch.compile, and their combinations (navpatch/bench_levers.py); each
+#      configuration's figures land in OUT_DIR/sweep/grounding.json under "sweep".
 # Each run writes OUT_DIR/<run>/grounding.json; summary lines go to stdout.
 set -euo pipefail
 
@@ -56,6 +60,12 @@ for n, p in r["phrases"].items():
               p["detector_ms"]["median"], p["segmenter_ms"]["median"],
               p["boxes_per_frame"]["median"]))
 t = r["target"]
+for lever, e in r.get("sweep", {}).items():
+    q = e["phrases"].get(str(t["phrases"]))
+    if q is not None:
+        print("  sweep %-16s %d phrases: total median %.1f ms (detector %.1f, segmenter %.1f) %s" % (
+            lever, t["phrases"], q["total_ms"]["median"], q["detector_ms"]["median"],
+            q["segmenter_ms"]["median"], e["speed"]))
 p = r["phrases"].get(str(t["phrases"]))
 if p is not None and name != "tiny":
     ms = p["total_ms"]["median"]
@@ -70,4 +80,5 @@ run tiny --tiny --frames 20
 run default "${WEIGHTS[@]}" --frames "$FRAMES" --phrases 1,4,8
 run sam_fp32 "${WEIGHTS[@]}" --frames "$FRAMES" --phrases 4 --segmenter-dtype float32
 run sam_fp16 "${WEIGHTS[@]}" --frames "$FRAMES" --phrases 4 --segmenter-dtype float16
+run sweep "${WEIGHTS[@]}" --frames "$FRAMES" --phrases 4 --sweep levers
 echo "results under $OUT/"

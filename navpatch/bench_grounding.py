@@ -18,6 +18,7 @@ Random weights let noise pass any threshold, so boxes per frame are capped at th
 When the segmenter runs in half precision, each frame's masks are compared with those of a
 float32 copy of it on the same boxes (mean and minimum IoU), so a GPU run tells whether half
 precision holds accuracy. Writes ``DIR/grounding.json`` with the effective backend options inside.
+``sweep``: configurations of the GPU speed levers (``bench_levers``), each timed again.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ import cv2
 import numpy as np
 
 from navpatch.bench import machine
+from navpatch.bench_levers import LEVERS, lever_figures, sweep_lines, sweep_names
 from navpatch.services.grounding.gdino_sam2_config import GdinoSam2Options
 from navpatch.shared.messages import Proposal, RgbImage
 
@@ -134,9 +136,11 @@ def run_grounding_bench(
     height: int = 480,
     fixed_boxes: int = 4,
     max_boxes: int | None = None,
+    sweep: str | Sequence[str] | None = None,
     **options: Any,
 ) -> dict[str, Any]:
-    """Run the benchmark; ``options`` are further ``GdinoSam2Options`` fields.
+    """Run the benchmark; ``options`` are further ``GdinoSam2Options`` fields, ``sweep`` the
+    ``LEVERS`` configurations timed after the main run.
 
     ``max_boxes`` caps boxes per frame; None: the backend's cap for downloaded weights, the
     phrase count for random ones.
@@ -146,6 +150,7 @@ def run_grounding_bench(
     most = 4 + len(MORE_PHRASES)
     if not phrase_counts or any(not 1 <= n <= most for n in phrase_counts):
         raise ValueError(f"phrase counts go from 1 to {most}, not {list(phrase_counts)}")
+    names = sweep_names(sweep)
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="navpatch-models-") as tmp:
         if tiny:
@@ -158,17 +163,26 @@ def run_grounding_bench(
             model_dir = write_random_models(Path(tmp))
         if max_boxes is None and not (tiny or random_weights):
             max_boxes = GdinoSam2Options(**options).max_boxes
-        result = _measure(
-            model_dir, device, frames, phrase_counts, width, height, fixed_boxes, max_boxes, options
-        )
+        args = (model_dir, device, frames, phrase_counts, width, height, fixed_boxes, max_boxes)
+        result = _measure(*args, options)
+        if names:
+            result["sweep"] = {
+                name: lever_figures(
+                    result if not LEVERS[name] else _measure(*args, options | LEVERS[name], False),
+                    LEVERS[name],
+                )
+                for name in names
+            }
     result["models"]["weights"] = "tiny" if tiny else "random" if random_weights else "pretrained"
     (out / "grounding.json").write_text(json.dumps(result, indent=2) + "\n")
     return result
 
 
 def _measure(
-    model_dir, device, n_frames, counts, width, height, fixed_boxes, max_boxes, options
+    model_dir, device, n_frames, counts, width, height, fixed_boxes, max_boxes, options, full=True
 ) -> dict[str, Any]:
+    """Load the backend with ``options`` and time each phrase count; ``full``: also the
+    segmenter on fixed boxes and half precision against float32 (the main run's extras)."""
     from navpatch.services.grounding.gdino_sam2 import GdinoSam2Backend
 
     t0 = time.perf_counter()
@@ -185,9 +199,9 @@ def _measure(
     fixed = np.array(
         [[w0 * width, h0 * height, w1 * width, h1 * height] for w0, h0, w1, h1 in _fixed_boxes()]
     )[:fixed_boxes]
-    reference = _float32_reference(backend)
+    reference = _float32_reference(backend) if full else None
     seg_fixed, ious = [], []
-    for image in images:
+    for image in images if full else ():
         t = time.perf_counter()
         masks = backend.segment(image.image, fixed)
         seg_fixed.append((time.perf_counter() - t) * 1e3)
@@ -200,6 +214,7 @@ def _measure(
         "device": info["device"],
         "device_name": info["device_name"],
         "dtype": info["dtype"],
+        "speed": info["speed"],
         "image": {"width": width, "height": height},
         "frames": len(images),
         "phrase_counts": [int(n) for n in counts],
@@ -252,6 +267,7 @@ def summary(result: dict[str, Any]) -> list[str]:
             f"(detector {r['detector_ms']['median']:.1f}, segmenter "
             f"{r['segmenter_ms']['median']:.1f}); {r['boxes_per_frame']['median']:.0f} boxes"
         )
+    lines += sweep_lines(result)
     target = result["target"]
     lines.append(
         f"target {target['total_median_ms']} ms median for {target['phrases']} phrases on an "

@@ -61,6 +61,10 @@ def bench_grounding(
     ] = None,
     detector_dtype: Annotated[str, typer.Option(help="float32, float16, bfloat16")] = "float32",
     segmenter_dtype: Annotated[str, typer.Option(help="auto, float32, float16, bfloat16")] = "auto",
+    sweep: Annotated[
+        str,
+        typer.Option(help="speed-lever configurations to time too: levers (all) or names"),
+    ] = "",
 ) -> None:
     """GroundingDINO + SAM 2.1 per-frame latency for 1, 4, 8 phrases; writes grounding.json."""
     from navpatch.bench_grounding import run_grounding_bench, summary
@@ -88,6 +92,7 @@ def bench_grounding(
             max_boxes=max_boxes,
             detector_dtype=detector_dtype,
             segmenter_dtype=segmenter_dtype,
+            sweep=sweep,
         )
     except (FileNotFoundError, ValueError) as exc:
         raise typer.BadParameter(str(exc)) from exc

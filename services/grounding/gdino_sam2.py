@@ -19,6 +19,12 @@ torch and transformers are imported when the backend is constructed, not when th
 registering it costs the other services nothing. Models load once, from local folders only, and
 are warmed up with one dummy forward each; ``last_timings_ms`` and ``last_boxes`` tell the
 benchmark how a frame's time splits between detector and segmenter, and how many boxes it had.
+
+The GPU speed levers (TF32, device-side preprocessing, the detector's input size, SAM's image
+encoder beside the detector, ``torch.compile``) are options, all off by default; ``hf_speed``
+says what each does, ``describe()["speed"]`` what it does on this device. With
+``segmenter_concurrent`` the image is embedded while the detector runs, so the segmenter's time
+is what is left after the detector: waiting for the embedding, then the decode.
 """
 
 from __future__ import annotations
@@ -62,10 +68,18 @@ class GdinoSam2Backend(GroundingBackend):
         self.device_name = hf_models.device_name(self.device)
         det_dtype = hf_models.resolve_dtype(opt.detector_dtype, self.device)
         seg_dtype = hf_models.resolve_dtype(opt.segmenter_dtype, self.device)
-        self.detector = hf_models.Detector(detector_path, self.device, det_dtype)
+        self.detector = hf_models.Detector(
+            detector_path,
+            self.device,
+            det_dtype,
+            opt.detector_preprocess,
+            opt.detector_shortest_edge,
+            opt.detector_tf32,
+        )
         self.segmenter = hf_models.Segmenter(
             segmenter_path, self.device, seg_dtype, opt.mask_threshold
         )
+        self.speed = self._speed_levers(hf_models.hf_speed)
         self.dtypes = {"detector": str(det_dtype), "segmenter": str(seg_dtype)}
         self.dtypes = {k: v.removeprefix("torch.") for k, v in self.dtypes.items()}
         self.dropped: Counter[str] = Counter()
@@ -73,6 +87,23 @@ class GdinoSam2Backend(GroundingBackend):
         self.last_boxes = 0
         if opt.warmup:
             self.warm_up()
+
+    def _speed_levers(self, hf_speed) -> dict[str, Any]:
+        """Set up the speed levers the options ask for; what each does here, for ``describe``."""
+        opt, cuda = self.options, self.device.type == "cuda"
+        self.beside = hf_speed.Beside(self.device) if opt.segmenter_concurrent else None
+        compiled = []
+        if opt.compile:
+            compiled = hf_speed.compile_models(
+                self.detector.model, self.segmenter.model, opt.compile_backend
+            )
+        return {
+            "detector_tf32": ("on" if cuda else "no-op on cpu") if opt.detector_tf32 else "off",
+            "detector_preprocess": opt.detector_preprocess,
+            "detector_size": dict(self.detector.size),
+            "segmenter_concurrent": self.beside.mode if self.beside else "off",
+            "compiled": [f"{m} ({opt.compile_backend})" for m in compiled],
+        }
 
     @classmethod
     def from_options(cls, **options: Any) -> GdinoSam2Backend:
@@ -96,13 +127,15 @@ class GdinoSam2Backend(GroundingBackend):
         pixels = image.image
         self.options.check_image(pixels.shape[1], pixels.shape[0])
         t0 = time.perf_counter()
+        pending = self.beside.submit(self.segmenter.embed, pixels) if self.beside else None
         found, boxes = self.find_boxes(pixels, phrases, owners)
         t1 = time.perf_counter()
         self.last_timings_ms["detector"] = (t1 - t0) * 1e3
         self.last_boxes = len(found)
+        embedding = self.beside.result(pending) if pending is not None else None
         if len(found) == 0:
             return []
-        masks = self.segment(pixels, boxes)
+        masks = self.segment(pixels, boxes, embedding)
         self.last_timings_ms["segmenter"] = (time.perf_counter() - t1) * 1e3
         detections = []
         for k, box, mask, score in zip(found.phrase, boxes, masks, found.score, strict=True):
@@ -168,10 +201,15 @@ class GdinoSam2Backend(GroundingBackend):
         h, w = pixels.shape[:2]
         return select_boxes(found, boxes_to_pixels(out.boxes, w, h), opt.nms_iou, opt.max_boxes)
 
-    def segment(self, pixels: np.ndarray, boxes_px: np.ndarray) -> np.ndarray:
-        """(N, H, W) masks of N pixel boxes: one image embedding, one decoder batch."""
+    def segment(
+        self, pixels: np.ndarray, boxes_px: np.ndarray, embedding: list | None = None
+    ) -> np.ndarray:
+        """(N, H, W) masks of N pixel boxes: one image embedding (``embedding`` when it was
+        computed beside the detector), one decoder batch."""
         h, w = pixels.shape[:2]
-        return self.segmenter.decode(self.segmenter.embed(pixels), boxes_px, h, w)
+        if embedding is None:
+            embedding = self.segmenter.embed(pixels)
+        return self.segmenter.decode(embedding, boxes_px, h, w)
 
     def describe(self) -> dict[str, Any]:
         """What runs where, for logs and benchmark results."""
@@ -180,10 +218,13 @@ class GdinoSam2Backend(GroundingBackend):
             "device": str(self.device),
             "device_name": self.device_name,
             "dtype": dict(self.dtypes),
+            "speed": dict(self.speed),
             "options": self.options.model_dump(mode="json"),
         }
 
     def close(self) -> None:
         """Drop the models (frees GPU memory when nothing else holds them)."""
+        if self.beside is not None:
+            self.beside.close()
         self.detector = None
         self.segmenter = None

@@ -90,6 +90,25 @@ class GdinoSam2Options(BaseModel):
     )
     warmup: bool = Field(True, description="one dummy forward of each model at start")
     warmup_image_hw: tuple[int, int] = Field((480, 640), description="warm-up image (h, w) px")
+    # GPU speed levers (``hf_speed``); each is off by default and harmless on cpu
+    detector_tf32: bool = Field(
+        False, description="TF32 matmuls/convolutions in the float32 detector (cuda; cpu: no-op)"
+    )
+    detector_preprocess: Literal["processor", "torch"] = Field(
+        "processor",
+        description="processor: transformers' PIL processor on the cpu; torch: the same resize "
+        "and normalisation as torch ops on the device",
+    )
+    detector_shortest_edge: int | None = Field(
+        None, ge=32, description="the detector's input shortest edge (null: the processor's, 800)"
+    )
+    segmenter_concurrent: bool = Field(
+        False,
+        description="SAM's image encoder runs beside the detector (cuda: its own stream; cpu: "
+        "a worker thread)",
+    )
+    compile: bool = Field(False, description="torch.compile the detector and SAM's image encoder")
+    compile_backend: str = Field("inductor", description="torch.compile backend")
 
     @model_validator(mode="after")
     def _remove_is_stricter(self):

@@ -31,6 +31,8 @@ import torch.nn.functional as F
 from PIL import Image
 from transformers import AutoModelForZeroShotObjectDetection, AutoProcessor, Sam2Model
 
+from . import hf_speed
+
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 DTYPES = {"float32": torch.float32, "float16": torch.float16, "bfloat16": torch.bfloat16}
@@ -71,27 +73,57 @@ class DetectorOutput:
 
 
 class Detector:
-    """GroundingDINO: all phrases of a frame in one prompt, one forward pass."""
+    """GroundingDINO: all phrases of a frame in one prompt, one forward pass.
 
-    def __init__(self, path: Path, device: torch.device, dtype: torch.dtype):
-        self.device, self.dtype = device, dtype
+    ``preprocess`` is ``processor`` (transformers' PIL processor, on the CPU) or ``torch`` (the
+    same resize and normalisation as torch ops on the device, ``hf_speed.TorchPixels``);
+    ``shortest_edge`` overrides the processor's resize (None: its own); ``tf32`` allows TF32
+    around the forward pass on cuda."""
+
+    def __init__(
+        self,
+        path: Path,
+        device: torch.device,
+        dtype: torch.dtype,
+        preprocess: str = "processor",
+        shortest_edge: int | None = None,
+        tf32: bool = False,
+    ):
+        self.device, self.dtype, self.tf32 = device, dtype, tf32
         self.processor = AutoProcessor.from_pretrained(path, local_files_only=True)
         model = AutoModelForZeroShotObjectDetection.from_pretrained(
             path, local_files_only=True, dtype=dtype
         )
         self.model = model.to(device).eval()
+        image_processor = self.processor.image_processor
+        self.size = hf_speed.detector_size(image_processor.size, shortest_edge)
+        self.own_size = shortest_edge is None
+        self.pixels = None
+        if preprocess == "torch":
+            self.pixels = hf_speed.TorchPixels(image_processor, self.size, device)
+        elif preprocess != "processor":
+            raise ValueError(f"detector preprocess {preprocess!r}: processor or torch")
 
     @torch.inference_mode()
     def __call__(self, image: np.ndarray, prompt: str) -> DetectorOutput:
-        inputs = self.processor(images=Image.fromarray(image), text=prompt, return_tensors="pt")
+        if self.pixels is None:
+            size = {} if self.own_size else {"size": dict(self.size)}
+            inputs = self.processor(
+                images=Image.fromarray(image), text=prompt, return_tensors="pt", **size
+            )
+        else:
+            inputs = self.processor(text=prompt, return_tensors="pt")
         enc = self.processor.tokenizer(
             prompt, return_offsets_mapping=True, return_special_tokens_mask=True
         )
         if list(enc["input_ids"]) != inputs["input_ids"][0].tolist():
             raise RuntimeError("tokenizer and processor disagree on the prompt's tokens")
         feed = {k: v.to(self.device) for k, v in inputs.items()}
+        if self.pixels is not None:
+            feed.update(self.pixels(image, self.dtype))
         feed["pixel_values"] = feed["pixel_values"].to(self.dtype)
-        out = self.model(**feed)
+        with hf_speed.tf32(self.tf32, self.device):
+            out = self.model(**feed)
         return DetectorOutput(
             probs=out.logits[0].float().sigmoid().cpu().numpy(),
             boxes=out.pred_boxes[0].float().cpu().numpy(),

@@ -75,3 +75,23 @@ def test_bench_grounding_needs_one_source_of_weights(tmp_path):
     missing = ["bench", "grounding", "--model-dir", str(tmp_path), "--out", str(tmp_path)]
     result = CliRunner().invoke(app, missing)
     assert result.exit_code != 0 and "hf download" in result.output
+
+
+def test_bench_grounding_sweeps_the_speed_levers_into_its_json(tmp_path):
+    args = ["bench", "grounding", "--tiny", "--frames", "1", "--width", "64", "--height", "48"]
+    args += ["--phrases", "1", "--sweep", "default,torch_preprocess,concurrent,tf32"]
+    result = CliRunner().invoke(app, [*args, "--out", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    report = json.loads((tmp_path / "grounding.json").read_text())
+    sweep = report["sweep"]
+    assert list(sweep) == ["default", "torch_preprocess", "concurrent", "tf32"]
+    assert sweep["default"]["options"] == {} and sweep["default"]["speed"] == report["speed"]
+    assert sweep["torch_preprocess"]["speed"]["detector_preprocess"] == "torch"
+    assert sweep["concurrent"]["speed"]["segmenter_concurrent"] == "cpu thread"
+    assert sweep["tf32"]["speed"]["detector_tf32"] == "no-op on cpu"
+    for entry in sweep.values():
+        assert entry["phrases"]["1"]["total_ms"]["median"] > 0
+    assert "sweep concurrent: median ms 1 phrases" in result.output
+    bad = [*args[:-1], "warp_drive", "--out", str(tmp_path)]
+    result = CliRunner().invoke(app, bad)
+    assert result.exit_code != 0 and "unknown sweep" in result.output
