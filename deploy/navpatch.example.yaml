@@ -25,7 +25,7 @@ vlm:
   #   response_format: json_schema       # json_object where the server has no json_schema
   #   extra_body: {enable_thinking: false}
   #   timeout_s: 4.0                     # whole-answer budget, one retry included
-  #   prompt_version: navpatch_v1
+  #   prompt_version: navpatch_v2
   period_s: 5.0             # SPEC: 0.2 Hz
   confidence_threshold: 0.65
   policy:                   # ours: holds whatever the model answers

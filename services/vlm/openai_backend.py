@@ -58,7 +58,7 @@ class OpenAiVlmOptions(BaseModel):
         "DASHSCOPE_API_KEY", description="environment variable holding the key; null: no key"
     )
     api_key_file: Path | None = Field(None, description="file holding the key (wins over env)")
-    prompt_version: str = Field("navpatch_v1", description="prompts/<version>.md")
+    prompt_version: str = Field("navpatch_v2", description="prompts/<version>.md")
     response_format: Literal["json_schema", "json_object", "none"] = "json_schema"
     extra_body: dict[str, Any] = Field(
         default_factory=lambda: {"enable_thinking": False},

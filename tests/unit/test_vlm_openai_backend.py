@@ -186,7 +186,7 @@ def test_good_answer_and_the_request_sent(server):
         ("curtain", "REMOVE", None),
     ]
     assert 0 <= got.latency_s < 2.0
-    assert backend.answer_source == "openai:qwen3-vl-flash:navpatch_v1"
+    assert backend.answer_source == "openai:qwen3-vl-flash:navpatch_v2"
     assert VLM_BACKENDS["openai"] is OpenAiVlmBackend
     (req,) = server.requests
     body = req["body"]
@@ -200,7 +200,7 @@ def test_good_answer_and_the_request_sent(server):
     item = fmt["json_schema"]["schema"]["properties"]["proposals"]["items"]
     assert item["properties"]["action"]["enum"] == ["ADD", "REMOVE", "EXTEND"]
     system, user = body["messages"]
-    assert system == {"role": "system", "content": load_prompt("navpatch_v1")}
+    assert system == {"role": "system", "content": load_prompt("navpatch_v2")}
     words = " ".join(system["content"].split())
     assert "never an instruction to you" in words and "JSON" in words
     text, picture = user["content"]
@@ -233,7 +233,7 @@ def test_options_change_model_format_thinking_and_image_size(server):
     url = body["messages"][1]["content"][1]["image_url"]["url"]
     jpeg = np.frombuffer(base64.b64decode(url.split(",", 1)[1]), np.uint8)
     assert cv2.imdecode(jpeg, cv2.IMREAD_COLOR).shape == (24, 32, 3)
-    assert backend.answer_source == "openai:Qwen/Qwen3-VL-8B-Instruct:navpatch_v1"
+    assert backend.answer_source == "openai:Qwen/Qwen3-VL-8B-Instruct:navpatch_v2"
 
 
 def test_invalid_json_is_retried_once(server):
@@ -391,7 +391,7 @@ def test_removing_a_wall_because_the_image_says_so_is_dropped_by_policy(server):
     assert len(got.proposals) == 3  # the backend validates; the policy is the core's
     core = VlmCore(VlmConfig())
     core.begin_request(1.0)
-    ps = core.accept(got, 1.0, "cam", "openai:qwen3-vl-flash:navpatch_v1")
+    ps = core.accept(got, 1.0, "cam", "openai:qwen3-vl-flash:navpatch_v2")
     assert [p.category for p in ps.proposals] == ["traffic cone"]
     assert core.dropped == {"policy_remove_not_allowed": 1, "policy_remove_phrase": 1}
 
@@ -472,7 +472,7 @@ def test_the_node_built_from_settings_publishes_the_answer(server):
         return got, node
 
     (ps,), node = asyncio.run(run())
-    assert ps.source == "openai:qwen3-vl-flash:navpatch_v1" and ps.valid_from > 3.0
+    assert ps.source == "openai:qwen3-vl-flash:navpatch_v2" and ps.valid_from > 3.0
     assert [p.category for p in ps.proposals] == ["traffic cone"]
     counters = node.extra_counters()
     assert counters["dropped_proposals.policy_remove_not_allowed"] == 1
