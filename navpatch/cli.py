@@ -15,6 +15,7 @@ from rich.console import Console
 from rich.table import Table
 
 from navpatch.nodes import SERVICES
+from navpatch.services.patches.config import STRATEGY_NAMES
 
 app = typer.Typer(no_args_is_help=True, add_completion=False, help=__doc__)
 bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks that write JSON results.")
@@ -90,6 +91,12 @@ def up(
     model_dir: Annotated[
         Path | None, typer.Option(help="grounding models: grounding-dino-tiny/, sam2.1-hiera-tiny/")
     ] = None,
+    strategy: Annotated[
+        str | None,
+        typer.Option(
+            help="patch-update strategy: " + ", ".join(STRATEGY_NAMES) + " (default: config)"
+        ),
+    ] = None,
 ) -> None:
     """Start a router and the profile's services, each its own process; Ctrl-C stops them all."""
     from navpatch.launcher import PROFILES, Launcher
@@ -108,6 +115,11 @@ def up(
         counts[name] = int(n)
     try:  # the backends' settings, checked before anything starts
         overrides = perception_overrides(perception, model_dir)
+        if strategy is not None:
+            if strategy not in STRATEGY_NAMES:
+                known = ", ".join(STRATEGY_NAMES)
+                raise ValueError(f"--strategy {strategy!r}: choose from {known}")
+            overrides["patches"] = {"strategy": strategy}
         check(load_settings(config, **overrides), names, model_dir is not None)
     except ValueError as exc:
         raise typer.BadParameter(str(exc)) from exc

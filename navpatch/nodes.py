@@ -57,6 +57,18 @@ def build_grounding_backend(settings: NavPatchSettings):
     return make(**cfg.backend_options)
 
 
+def static_blocked(settings: NavPatchSettings):
+    """The static map's blocked cells for navpatch-plus's passage test (None otherwise, or
+    without a map): the map fusion loads, lethal or unknown."""
+    if settings.patches.strategy != "navpatch-plus" or settings.fusion.map_yaml is None:
+        return None
+    from navpatch.services.fusion.static_map import static_map_from_config
+    from navpatch.services.patches.passage import StaticBlocked
+
+    static = static_map_from_config(settings.fusion)
+    return StaticBlocked(static.grid, static.costs >= 254)
+
+
 def build_node(name: str, bus: Bus, settings: NavPatchSettings, worker: str = "0") -> Service:
     """The node of service ``name`` on ``bus``."""
     keys = Keys(settings.robot_id)
@@ -77,7 +89,7 @@ def build_node(name: str, bus: Bus, settings: NavPatchSettings, worker: str = "0
     if name == "patches":
         from navpatch.services.patches.node import PatchNode
 
-        return PatchNode(bus, keys, settings.patches, **kw)
+        return PatchNode(bus, keys, settings.patches, static_blocked(settings), **kw)
     if name == "fusion":
         from navpatch.services.fusion.node import FusionNode
 
