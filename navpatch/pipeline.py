@@ -16,8 +16,8 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Protocol
 
-from navpatch.nodes import SERVICES, build_node
-from navpatch.services.vlm.core import VlmTrigger
+from navpatch.nodes import SERVICES, build_node, vlm_config
+from navpatch.services.vlm.trigger import make_trigger
 from navpatch.settings import NavPatchSettings
 from navpatch.shared.bus import Bus, InprocBus
 from navpatch.shared.codec import decode, encode
@@ -34,6 +34,7 @@ from navpatch.shared.messages import (
     RgbImage,
 )
 from navpatch.shared.service import Service
+from navpatch.shared.view import camera_view
 
 
 class Frame(Protocol):
@@ -120,7 +121,9 @@ class Driver:
             "rgb": bus.publisher(keys.rgb, reliable=True),
         }
         self.recorder = Recorder(bus, keys)
-        self.trigger = VlmTrigger(settings.vlm.period_s)
+        # the VLM's own trigger (navpatch-plus: the view trigger), fed the view the VLM node sees
+        # (the pose sent with the frame), tells which frames owe a ProposalSet
+        self.trigger = make_trigger(vlm_config(settings))
         self.expected_proposals = 0
 
     def publish_frame(self, frame: Frame) -> None:
@@ -129,8 +132,9 @@ class Driver:
             self.pub["lidar"].put(encode(frame.lidar))
         if frame.depth is not None:
             self.pub["depth"].put(encode(frame.depth))
-        if self.trigger.due(frame.rgb.stamp):
-            self.trigger.fire(frame.rgb.stamp)
+        view = camera_view(frame.pose.pose, frame.rgb.extrinsic)
+        if self.trigger.due(frame.rgb.stamp, view):
+            self.trigger.fire(frame.rgb.stamp, view)
             self.expected_proposals += 1
         self.pub["rgb"].put(encode(frame.rgb))
 

@@ -129,6 +129,13 @@ class VlmConfig(BaseModel):
         description="ours: nearest robot pose allowed for an image's camera view when no two "
         "poses bracket its stamp (beyond it the view is unknown: ProposalSet.view is null)",
     )
+    pose_wait_s: float = Field(
+        0.25,
+        ge=0,
+        description="ours: wall seconds an image waits for a pose at or after its stamp (pose and "
+        "image travel on separate keys, so the image may arrive first); then the view is taken "
+        "from what is known",
+    )
     view_trigger: ViewTriggerConfig = Field(
         default_factory=ViewTriggerConfig, description="ours: view-aware request schedule"
     )

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import time
 from functools import partial
 
 from navpatch.shared.bus import Bus
@@ -49,15 +50,23 @@ class VlmNode(Service):
         self.on(keys.pose, Pose, self.poses.add, capacity=256)
         self.on(keys.rgb, RgbImage, self.on_image, latest_only=True)
 
-    def view_at(self, image: RgbImage) -> CameraView | None:
-        """The camera view of ``image`` at its stamp, or None when the pose there is unknown."""
+    async def view_at(self, image: RgbImage) -> CameraView | None:
+        """The camera view of ``image`` at its stamp, or None when the pose there is unknown.
+
+        Once a pose stream is seen, waits up to ``pose_wait_s`` for a pose at or after the
+        stamp, which settles the view (a stream without poses never waits)."""
+        deadline = time.monotonic() + self.config.pose_wait_s
+        while self.poses.newest_stamp is not None and self.poses.newest_stamp < image.stamp - 1e-9:
+            if time.monotonic() >= deadline:
+                break
+            await asyncio.sleep(0.002)
         pose = self.poses.at(image.stamp)
         return None if pose is None else camera_view(pose, image.extrinsic)
 
     async def on_image(self, image: RgbImage) -> None:
         self.check_order("rgb", image.stamp)
         self.last_stamp = image.stamp
-        view = self.view_at(image)
+        view = await self.view_at(image)
         request = self.core.begin_request(image.stamp, view)
         if request is None:
             return

@@ -67,3 +67,17 @@ def test_zenoh_and_inproc_agree_exactly(runs):
     np.testing.assert_array_equal(a.final_costmap.data, b.final_costmap.data)
     assert len(a.proposals) == len(b.proposals)
     assert len(a.occupancy) == len(a.costmaps)  # the bridge converted every costmap
+
+
+def test_navpatch_plus_runs_as_processes_over_zenoh(tmp_path):
+    # the sixth strategy through every service as its own process: each action still commits,
+    # and the proposal sets carry the camera view the view trigger and geometry compare
+    summary, rec = replay_synthetic(
+        tmp_path, transport="zenoh", overrides={"patches": {"strategy": "navpatch-plus"}}
+    )
+    by = summary["events_by_action"]
+    for action in ("ADD", "REMOVE", "EXTEND"):
+        assert by.get(f"COMMIT.{action}", 0) >= 1, by
+    # (the first image may reach the VLM before any pose has: its view is then unknown)
+    assert len(rec.proposals) >= 2 and all(ps.view is not None for ps in rec.proposals[1:])
+    assert {ps.strategy for ps in rec.patch_sets} == {"navpatch-plus"}
