@@ -60,6 +60,8 @@ bridge:
     enabled: true
     key_format: rmw_zenoh   # rmw_zenoh | ros2dds
     domain_id: 0            # ROS_DOMAIN_ID (rmw_zenoh keys)
+    type_hash: rihs01       # rihs01 (Jazzy and later) | none (Humble: TypeHashNotSupported)
+    update_repeat_s: 1.0    # re-send the cumulative costmap update (StaticLayer loses some); 0: off
     namespace: ""           # ros2dds: the bridge's --namespace key prefix
     node_name: navpatch_bridge
     topics:
