@@ -174,6 +174,10 @@ def replay(
     realtime: Annotated[bool, typer.Option(help="a bag at its recorded pace")] = False,
     rate: Annotated[float, typer.Option(min=0.01, help="with --realtime: speed factor")] = 1.0,
     seed: int = 0,
+    port: Annotated[
+        int,
+        typer.Option(help="--synthetic over zenoh: the router's port on 127.0.0.1 (0: a free one)"),
+    ] = 0,
 ) -> None:
     """Replay the synthetic scenario or a ROS 2 bag through the pipeline; writes costmap.png,
     events.json and summary.json."""
@@ -185,12 +189,20 @@ def replay(
     t0 = time.perf_counter()
     if synthetic:
         transport = transport or "zenoh"
-        summary, _ = rp.replay_synthetic(
-            out,
-            transport=transport,
-            seed=seed,
-            overrides={"patches": {"strategy": strategy or "navpatch"}},
-        )
+        if transport == "zenoh" and port:
+            console.print(f"router on tcp/127.0.0.1:{port} (navpatch record --connect ...)")
+        try:
+            summary, _ = rp.replay_synthetic(
+                out,
+                transport=transport,
+                seed=seed,
+                overrides={"patches": {"strategy": strategy}} if strategy else None,
+                config=config,
+                port=port,
+                progress=True,
+            )
+        except ValueError as exc:
+            raise typer.BadParameter(str(exc)) from exc
     else:
         transport = transport or "inproc"
         overrides = {"patches": {"strategy": strategy}} if strategy else None
@@ -228,8 +240,20 @@ def record(
     duration: Annotated[
         float | None, typer.Option(min=0.0, help="seconds to record (default: until Ctrl-C)")
     ] = None,
+    connect: Annotated[
+        str | None,
+        typer.Option(help="router endpoint, e.g. tcp/127.0.0.1:7447 (default: the config's)"),
+    ] = None,
+    wait_s: Annotated[
+        float, typer.Option(min=0.0, help="seconds to wait for the router to appear")
+    ] = 0.0,
+    wall_clock_base: Annotated[
+        bool,
+        typer.Option(help="stamps as wall time from the first message (not sensor time from 0)"),
+    ] = False,
 ) -> None:
-    """Record the pipeline's outputs from Zenoh as ROS 2 messages in MCAP (Foxglove, ros2 bag)."""
+    """Record the pipeline's outputs from Zenoh as ROS 2 messages in MCAP (Foxglove, ros2 bag).
+    Stops on Ctrl-C, SIGTERM or after --duration."""
     import asyncio
 
     from navpatch.record import record_over_zenoh
@@ -242,17 +266,23 @@ def record(
     out.parent.mkdir(parents=True, exist_ok=True)
     logging.basicConfig(level=logging.WARNING)
     settings = load_settings(config)
+    if connect:
+        zenoh = settings.zenoh.model_copy(update={"mode": "client", "connect": [connect]})
+        settings = settings.model_copy(update={"zenoh": zenoh})
 
     async def go():
         stop = asyncio.Event()
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, stop.set)
-        console.print(f"recording {settings.robot_id}'s outputs into {out}; Ctrl-C stops")
-        return await record_over_zenoh(out, settings, duration, stop)
+        where = ", ".join(settings.zenoh.connect) or "the Zenoh network"
+        robot = settings.robot_id
+        console.print(f"recording {robot}'s outputs from {where} into {out}; Ctrl-C stops")
+        return await record_over_zenoh(out, settings, duration, stop, wait_s, wall_clock_base)
 
     counts = asyncio.run(go())
-    console.print(f"wrote {out}: {dict(counts) or 'no messages'}")
+    got = ", ".join(f"{n} on {topic}" for topic, n in sorted(counts.items())) or "no messages"
+    console.print(f"wrote {out}: {got}")
 
 
 @app.command("config")

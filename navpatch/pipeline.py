@@ -181,13 +181,15 @@ async def run_inproc(settings: NavPatchSettings, frames: Iterable[Frame]) -> Rec
 
 
 async def run_over_zenoh(
-    settings: NavPatchSettings, frames: Iterable[Frame], config_path: str, log_dir=None
+    settings: NavPatchSettings, frames: Iterable[Frame], config_path: str, log_dir=None, port=0
 ) -> Recording:
-    """All services as separate processes over Zenoh on loopback (see ``launcher``)."""
+    """All services as separate processes over Zenoh on loopback (see ``launcher``), the router
+    on ``port`` of 127.0.0.1 (0: a free one)."""
     from navpatch.launcher import Launcher
     from navpatch.shared.zenoh_bus import ZenohBus
 
-    with Launcher(config_path=config_path, robot_id=settings.robot_id, log_dir=log_dir) as up:
+    robot = settings.robot_id
+    with Launcher(config_path=config_path, robot_id=robot, log_dir=log_dir, port=port) as up:
         await asyncio.to_thread(up.wait_ready, 60.0)
         bus = ZenohBus(up.client_settings())
         try:

@@ -12,6 +12,12 @@ sensor stamps:
 * ``grounding/detections`` -> ``/navpatch/detections``, ``vision_msgs/Detection2DArray``.
 
 A payload that does not decode is counted in ``rejected`` and skipped.
+
+Stamps are sensor time, which a replay or a simulation starts at 0 (Foxglove then shows 1970).
+The file's metadata (rosbag2 ``custom_data``, read back with ``mcap``'s ``iter_metadata``) always
+says when the first message arrived (``navpatch.first_message_wall_time``, ISO 8601 UTC), its
+sensor stamp and the offset applied; ``wall_clock_base=True`` shifts every stamp (log time and
+header) by wall time at the first message minus its stamp, so the recording reads as wall time.
 """
 
 from __future__ import annotations
@@ -19,7 +25,9 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import time
 from collections import Counter
+from datetime import UTC, datetime
 from pathlib import Path
 
 from navpatch.ros import markers
@@ -54,10 +62,18 @@ def _event_record(ev: PatchEvent) -> dict:
 class McapRecorder:
     """Pipeline outputs -> ROS 2 messages in an MCAP file (see the module doc)."""
 
-    def __init__(self, path: str | Path, keys: Keys | None = None, frame_id: str = "map"):
+    def __init__(
+        self,
+        path: str | Path,
+        keys: Keys | None = None,
+        frame_id: str = "map",
+        wall_clock_base: bool = False,
+    ):
         self.path = Path(path)
         self.keys = keys or Keys()
         self.frame_id = frame_id
+        self.wall_clock_base = wall_clock_base
+        self.offset_s: float | None = None  # set at the first message (0 unless wall_clock_base)
         self.bag = BagWriter(self.path)
         for topic, typename, qos in RECORD_TOPICS.values():
             self.bag.add_topic(topic, typename, qos)
@@ -92,6 +108,10 @@ class McapRecorder:
     def write_message(self, msg: Message) -> None:
         """Convert and write one pipeline message (Costmap, PatchSet, PatchEvent, Detections)."""
         topic, typename, _ = RECORD_TOPICS[type(msg)]
+        if self.offset_s is None:
+            self._first(msg.stamp)
+        if self.offset_s:
+            msg = msg.model_copy(update={"stamp": msg.stamp + self.offset_s})
         if isinstance(msg, Costmap):
             ros = occupancy_grid(msg.grid, cost_to_occupancy(msg.data), msg.stamp, self.frame_id)
         elif isinstance(msg, PatchSet):
@@ -103,6 +123,14 @@ class McapRecorder:
         self.bag.write(topic, round(msg.stamp * 1e9), serialize(ros, typename))
         self.counts[topic] += 1
 
+    def _first(self, stamp: float) -> None:
+        now = time.time()
+        self.offset_s = now - stamp if self.wall_clock_base else 0.0
+        wall = datetime.fromtimestamp(now, UTC).isoformat(timespec="milliseconds")
+        self.bag.set_custom_data("navpatch.first_message_wall_time", wall)
+        self.bag.set_custom_data("navpatch.first_message_stamp_s", f"{stamp:.9f}")
+        self.bag.set_custom_data("navpatch.stamp_offset_s", f"{self.offset_s:.9f}")
+
     def close(self) -> Path:
         return self.bag.close()
 
@@ -113,16 +141,36 @@ class McapRecorder:
         self.close()
 
 
-async def record_over_zenoh(
-    path: Path, settings, duration_s: float | None = None, stop: asyncio.Event | None = None
-) -> Counter[str]:
-    """Record the configured robot's outputs from the Zenoh network until ``stop`` is set or
-    ``duration_s`` (wall clock) has passed; the MCAP file is complete when this returns."""
+async def open_bus(zenoh_settings, wait_s: float = 0.0):
+    """A Zenoh bus, retrying for up to ``wait_s`` while no router answers yet (so ``record`` can
+    start before the ``replay`` or ``up`` it records)."""
     from navpatch.shared.zenoh_bus import ZenohBus
 
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            return ZenohBus(zenoh_settings)
+        except Exception:  # zenoh.ZError: nothing listens at the endpoint (yet)
+            if time.monotonic() >= deadline:
+                raise
+            await asyncio.sleep(0.25)
+
+
+async def record_over_zenoh(
+    path: Path,
+    settings,
+    duration_s: float | None = None,
+    stop: asyncio.Event | None = None,
+    wait_s: float = 0.0,
+    wall_clock_base: bool = False,
+) -> Counter[str]:
+    """Record the configured robot's outputs from the Zenoh network until ``stop`` is set or
+    ``duration_s`` (wall clock) has passed; the MCAP file is complete when this returns.
+    ``wait_s``: how long to wait for the router; ``wall_clock_base``: see the module doc."""
     stop = stop or asyncio.Event()
-    bus = ZenohBus(settings.zenoh)
-    recorder = McapRecorder(path, Keys(settings.robot_id), settings.bridge.output_frame_id)
+    bus = await open_bus(settings.zenoh, wait_s)
+    frame_id = settings.bridge.output_frame_id
+    recorder = McapRecorder(path, Keys(settings.robot_id), frame_id, wall_clock_base)
     try:
         recorder.attach(bus)
         with contextlib.suppress(TimeoutError):

@@ -4,7 +4,8 @@ Writes into the output folder:
 
 * ``costmap.png``: the final corrected costmap (free white, inscribed grey, lethal black, unknown
   blue-grey) with each active patch's cells coloured by action (ADD red, REMOVE green, EXTEND
-  orange), y pointing up;
+  orange), y pointing up, with a title (source, strategy, stamp), a scale bar and a legend
+  (``navpatch.picture``);
 * ``events.json``: every patch event, each with ``kind``, ``action``, ``instance_id``,
   ``category``, ``stamp``, ``revision``, ``anchor_xy``, ``resolution_m`` and ``cells`` (world
   lattice cells ``[i, j]``: cell ``(i, j)`` spans ``[i*res, (i+1)*res) x [j*res, (j+1)*res)``);
@@ -25,19 +26,26 @@ import cv2
 import numpy as np
 import yaml
 
+from navpatch.picture import costmap_picture
 from navpatch.pipeline import Recording, run_inproc, run_over_zenoh
+from navpatch.progress import frame_bar
 from navpatch.services.fusion.static_map import write_map
 from navpatch.settings import NavPatchSettings, load_settings
-from navpatch.shared.grid import GridSpec
-from navpatch.shared.messages import PatchEvent, PatchSet
-
-ACTION_COLOURS_BGR = {"ADD": (40, 40, 220), "REMOVE": (60, 180, 60), "EXTEND": (0, 150, 255)}
+from navpatch.shared.messages import PatchEvent
 
 
-def prepare(out: Path, seed: int = 0, overrides: dict[str, Any] | None = None):
-    """Generate the scenario's files and the configuration the services will load."""
+def prepare(
+    out: Path, seed: int = 0, overrides: dict[str, Any] | None = None, base: Path | None = None
+):
+    """Generate the scenario's files and the configuration the services will load: ``base``
+    (a user's YAML file, validated first so that a wrong one is refused before anything runs)
+    with the scenario's own map, VLM script and scripted backends over it, then ``overrides``."""
     from navpatch.synthetic import SyntheticScenario
 
+    user: dict[str, Any] = {}
+    if base is not None:
+        load_settings(base)  # raises on an invalid file
+        user = yaml.safe_load(Path(base).read_text()) or {}
     out.mkdir(parents=True, exist_ok=True)
     scenario = SyntheticScenario(seed=seed)
     grid, costs = scenario.static_map()
@@ -49,8 +57,10 @@ def prepare(out: Path, seed: int = 0, overrides: dict[str, Any] | None = None):
         "grounding": {"backend": "scripted", "backend_options": {"synthetic_seed": seed}},
         "fusion": {"map_yaml": str(map_yaml)},
     }
-    for section, values in (overrides or {}).items():
-        config.setdefault(section, {}).update(values)
+    for layer in (config, overrides or {}):
+        for section, values in layer.items():
+            user.setdefault(section, {}).update(values)
+    config = user
     config_path = out / "config.yaml"
     config_path.write_text(yaml.safe_dump(config, sort_keys=True))
     return scenario, load_settings(config_path), config_path
@@ -71,34 +81,13 @@ def event_record(ev: PatchEvent) -> dict[str, Any]:
     }
 
 
-def render_costmap(costs: np.ndarray, grid: GridSpec, patches: PatchSet | None) -> np.ndarray:
-    """BGR image of a costmap with patches coloured by action, row 0 at the top (max y)."""
-    img = np.empty((*costs.shape, 3), np.uint8)
-    img[:] = (255, 255, 255)
-    soft = (costs > 0) & (costs < 253)
-    img[soft] = np.stack([255 - costs[soft] // 2] * 3, axis=1)
-    img[costs == 253] = (150, 150, 150)
-    img[costs == 254] = (0, 0, 0)
-    img[costs == 255] = (120, 100, 90)
-    for p in sorted(patches.patches if patches else [], key=lambda p: p.action != "REMOVE"):
-        rows, cols = grid.region_indices(p.region.to_region())
-        colour = np.array(ACTION_COLOURS_BGR[p.action.value], np.uint8)
-        if p.action.value == "REMOVE":  # show what lies under a clearing patch
-            img[rows, cols] = (0.4 * img[rows, cols] + 0.6 * colour).astype(np.uint8)
-        else:
-            img[rows, cols] = colour
-    img = img[::-1]
-    scale = max(1, 800 // max(costs.shape))
-    return cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
-
-
-def write_outputs(out: Path, rec: Recording, transport: str) -> dict[str, Any]:
+def write_outputs(out: Path, rec: Recording, transport: str, title: str = "replay") -> dict:
     final = rec.final_costmap
     if final is None:
         raise RuntimeError("the pipeline published no costmap")
-    cv2.imwrite(
-        str(out / "costmap.png"), render_costmap(final.data, final.grid, rec.final_patch_set)
-    )
+    title = f"{title}, final costmap at {final.stamp:.1f} s"
+    picture = costmap_picture(final.data, final.grid, rec.final_patch_set, title)
+    cv2.imwrite(str(out / "costmap.png"), picture)
     events = [event_record(ev) for ev in rec.events]
     (out / "events.json").write_text(json.dumps(events, indent=1))
     by = Counter(f"{e['kind']}.{e['action']}" for e in events)
@@ -124,19 +113,26 @@ def replay_synthetic(
     transport: str = "zenoh",
     seed: int = 0,
     overrides: dict[str, Any] | None = None,
+    config: Path | None = None,
+    port: int = 0,
+    progress: bool = False,
 ) -> tuple[dict[str, Any], Recording]:
-    """Run the synthetic scenario and write the outputs; returns the summary and recording."""
-    scenario, settings, config_path = prepare(out, seed, overrides)
-    rec = asyncio.run(_run(scenario, settings, config_path, transport, out))
-    return write_outputs(out, rec, transport), rec
-
-
-async def _run(scenario, settings: NavPatchSettings, config_path: Path, transport: str, out):
-    if transport == "inproc":
-        return await run_inproc(settings, scenario.frames())
-    if transport == "zenoh":
-        return await run_over_zenoh(settings, scenario.frames(), str(config_path), out / "logs")
-    raise ValueError(f"unknown transport {transport!r}; use 'zenoh' or 'inproc'")
+    """Run the synthetic scenario and write the outputs; returns the summary and recording.
+    ``config``: a YAML file under the scenario's settings (see ``prepare``); ``port``: the
+    router's port over Zenoh (0: a free one), so that ``navpatch record`` can listen in;
+    ``progress``: a progress bar of the frames on stderr."""
+    if transport not in ("zenoh", "inproc"):
+        raise ValueError(f"unknown transport {transport!r}; use 'zenoh' or 'inproc'")
+    scenario, settings, config_path = prepare(out, seed, overrides, config)
+    with frame_bar(progress, scenario.n_frames, f"synthetic replay over {transport}") as advance:
+        frames = (advance(f) for f in scenario.frames())
+        if transport == "inproc":
+            rec = asyncio.run(run_inproc(settings, frames))
+        else:
+            logs = out / "logs"
+            rec = asyncio.run(run_over_zenoh(settings, frames, str(config_path), logs, port))
+    title = f"synthetic replay (seed {seed}, {settings.patches.strategy}, {transport})"
+    return write_outputs(out, rec, transport, title), rec
 
 
 # rosbag2 replay --------------------------------------------------------------------------------

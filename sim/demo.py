@@ -30,7 +30,8 @@ import numpy as np
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from navpatch.replay import ACTION_COLOURS_BGR, event_record, render_costmap
+from navpatch.picture import ACTION_COLOURS_BGR, render_costmap
+from navpatch.replay import event_record
 from navpatch.shared.grid import GridSpec
 from navpatch.shared.messages import Detections, RgbImage
 

@@ -66,6 +66,11 @@ class BagWriter:
         )
         self.counts[topic] = 0
 
+    def set_custom_data(self, key: str, value: str) -> None:
+        """A string in the bag's metadata (rosbag2 ``custom_data``; in MCAP, the ``rosbag2``
+        metadata record), e.g. the wall time a recording started."""
+        self._writer.set_custom_data(key, value)
+
     def write(self, topic: str, stamp_ns: int, cdr: bytes) -> None:
         """One message (its topic added before) at log time ``stamp_ns``."""
         self._writer.write(self._connections[topic], int(stamp_ns), cdr)
