@@ -1,5 +1,8 @@
-# NavPatch configuration: every section is optional; unset fields keep SPEC.md's numbers.
-# Load with `--config deploy/navpatch.example.yaml` or NAVPATCH_CONFIG=...; any field can also
+# NavPatch configuration: every section is optional; unset fields keep the method's numbers
+# (docs/method.md).
+# Load with `--config deploy/navpatch.example.yaml` or NAVPATCH_CONFIG=... from the repository
+# root (paths are relative to the working folder; deploy/example/ holds the synthetic scenario's
+# map and VLM script, seed 0, as `navpatch replay --synthetic` writes them); any field can also
 # be set from the environment as NAVPATCH_<SECTION>__<FIELD>, which wins over this file.
 robot_id: robot0            # keys are navpatch/<robot_id>/...
 
@@ -16,7 +19,7 @@ service:
 
 vlm:
   backend: scripted         # scripted | sim | openai (Qwen3-VL or any OpenAI-compatible server)
-  backend_options: {script_path: out/demo/vlm_script.yaml}
+  backend_options: {script_path: deploy/example/vlm_script.yaml}   # the synthetic scenario's
   # backend: openai         # DashScope by default; the key from $DASHSCOPE_API_KEY, never here
   # backend_options:
   #   base_url: https://dashscope-intl.aliyuncs.com/compatible-mode/v1   # or vLLM/Ollama .../v1
@@ -48,7 +51,7 @@ patches:
   # snapshot_path: out/state/patches.json   # survive a restart with instances and patches
 
 fusion:
-  map_yaml: out/demo/static_map.yaml   # a Nav2 map_server map (YAML + PGM)
+  map_yaml: deploy/example/static_map.yaml   # a Nav2 map_server map (YAML + PGM)
   inflation_radius_m: 0.05
   publish_rate_hz: 5.0
   patch_silence_s: 2.0      # fail-safe: sensor time without patch sets -> REMOVE dropped
