@@ -17,7 +17,10 @@ from rich.table import Table
 from navpatch.nodes import SERVICES
 from navpatch.services.patches.config import STRATEGY_NAMES
 
-app = typer.Typer(no_args_is_help=True, add_completion=False, help=__doc__)
+HELP_NAMES = {"help_option_names": ["-h", "--help"]}  # -h too, on every command
+app = typer.Typer(
+    no_args_is_help=True, add_completion=False, help=__doc__, context_settings=HELP_NAMES
+)
 bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks that write JSON results.")
 app.add_typer(bench_app, name="bench")
 console = Console(stderr=True, soft_wrap=True)
@@ -25,6 +28,25 @@ console = Console(stderr=True, soft_wrap=True)
 ConfigOpt = Annotated[
     Path | None, typer.Option("--config", "-c", help="YAML configuration file", exists=True)
 ]
+
+
+def show_version(value: bool) -> None:
+    """``navpatch --version``: the installed package's version, then exit."""
+    if value:
+        from importlib.metadata import version
+
+        sys.stdout.write(f"navpatch {version('navpatch')}\n")
+        raise typer.Exit()
+
+
+@app.callback()
+def root(
+    version: Annotated[
+        bool,
+        typer.Option("--version", callback=show_version, is_eager=True, help="print the version"),
+    ] = False,
+) -> None:
+    """Options before the command: ``navpatch --version``."""
 
 
 def run_service_from_argv(name: str, argv: list[str] | None = None) -> None:

@@ -154,13 +154,16 @@ def sim_demo(
     timeout_s: Annotated[float, typer.Option(help="trial timeout, sim seconds")] = 90.0,
 ) -> None:
     """One closed-loop trial with a progress display; writes report.json and map.png."""
+    from navpatch.lifecycle import sigint_event
     from navpatch.sim.demo import run_demo
     from navpatch.sim.failure_chain import describe
 
     if transport not in ("zenoh", "inproc"):
         raise typer.BadParameter(f"unknown transport {transport!r}; use zenoh or inproc")
     logging.basicConfig(level=logging.WARNING)
-    report = run_demo(out, layout, transport, seed, timeout_s, console=console)
+    stop = sigint_event()  # Ctrl-C ends the trial cleanly; a second one aborts
+    console.print(f"running {layout} over {transport}; Ctrl-C stops and writes what was measured")
+    report = run_demo(out, layout, transport, seed, timeout_s, console=console, stop=stop)
     table = Table(title=f"{report['layout']} over {transport} ({report['wall_time_s']:.0f} s)")
     table.add_column("outcome")
     table.add_column("value", justify="right")
@@ -184,4 +187,8 @@ def sim_demo(
     console.print(table)
     for line in describe(report.get("failure_chain")):  # why it failed, in patches and objects
         console.print(line, markup=False)
-    console.print(f"wrote {out / 'report.json'} and {out / 'map.png'}")
+    drawn = f" and {out / 'map.png'}" if (out / "map.png").exists() else ""
+    console.print(f"wrote {out / 'report.json'}{drawn}")
+    if report["interrupted"]:
+        console.print("interrupted: report.json holds what was measured until Ctrl-C")
+        raise typer.Exit(130)

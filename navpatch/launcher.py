@@ -6,6 +6,12 @@ of a process holding a session) connected to it as a client. It waits for every 
 liveliness token, reports a service that dies, and on stop sends SIGTERM, then SIGKILL to what
 is still running after a grace period, and closes the router session last.
 
+Lifecycle (``navpatch.lifecycle``): each child runs in its own process group, so a terminal's
+Ctrl-C reaches only the launcher, which stops the children itself; each child knows the
+launcher's pid and dies with it, SIGKILL included. ``wait_ready`` fails at once with
+``ServiceDied`` (the child's last error line) when a child dies before the graph is ready, and
+with ``StartCancelled`` when its ``cancel`` event is set (Ctrl-C during start).
+
 Deployment without Docker: a profile picks the services of one machine (``robot``: bridge,
 fusion, patches, geometry; ``edge``: vlm, grounding), and a router configuration of ``deploy/zenoh``
 makes the in-process router the one that machine's container would run, access control and TLS
@@ -31,6 +37,7 @@ from pathlib import Path
 
 import zenoh
 
+from navpatch.lifecycle import ServiceDied, StartCancelled, last_error_line, launcher_env
 from navpatch.nodes import SERVICES
 from navpatch.router import PROFILE_DICTIONARY, Localisation, router_config
 from navpatch.shared.keys import Keys
@@ -68,6 +75,7 @@ class Child:
     proc: subprocess.Popen
     worker: str = "0"
     reported: bool = False
+    log_path: Path | None = None
 
 
 @dataclass
@@ -180,14 +188,27 @@ class Launcher:
         cmd = [sys.executable, "-m", f"navpatch.services.{name}", "--worker", worker]
         if self.config_path:
             cmd += ["--config", str(self.config_path)]
+        self.popen(name, worker, cmd, env)
+
+    def popen(self, name: str, worker: str, cmd: list[str], env: dict[str, str]) -> Child:
+        """Start one child: its own process group, bound to this launcher, its log file."""
         cid = child_id(name, worker)
-        out = subprocess.DEVNULL
+        env = {**env, **launcher_env()}
+        out, log_path = subprocess.DEVNULL, None
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
-            out = open(self.log_dir / f"{cid}.log", "ab")  # noqa: SIM115 - owned by the child
-        proc = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT)
-        self.children[cid] = Child(name, proc, worker)
+            log_path = self.log_dir / f"{cid}.log"
+            out = open(log_path, "ab")  # noqa: SIM115 - owned by the child
+        try:
+            proc = subprocess.Popen(
+                cmd, env=env, stdout=out, stderr=subprocess.STDOUT, process_group=0
+            )
+        finally:
+            if out is not subprocess.DEVNULL:
+                out.close()  # the child has its own descriptor
+        child = self.children[cid] = Child(name, proc, worker, log_path=log_path)
         log.info("started %s (pid %d)", cid, proc.pid)
+        return child
 
     def kill(self, cid: str, sig: int = signal.SIGKILL, timeout_s: float = 10.0) -> None:
         """Send ``sig`` to one child (``child_id`` naming): SIGKILL, SIGSTOP, SIGCONT...
@@ -232,14 +253,26 @@ class Launcher:
         with self._lock:
             return set(self._alive)
 
-    def wait_ready(self, timeout_s: float = 30.0, *, members: set | None = None) -> None:
-        """Block until every service (each worker) has declared its liveliness token."""
+    def wait_ready(
+        self,
+        timeout_s: float = 30.0,
+        *,
+        members: set | None = None,
+        cancel: threading.Event | None = None,
+    ) -> None:
+        """Block until every service (each worker) has declared its liveliness token; raise
+        ``ServiceDied`` at once when a child dies first, ``StartCancelled`` on ``cancel``."""
         want = members if members is not None else self.expected()
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            self.check()
+            for cid in self.check():
+                child = self.children[cid]
+                line = last_error_line(child.log_path)
+                raise ServiceDied(cid, child.proc.returncode, line, child.log_path)
             if want <= self.alive_workers():
                 return
+            if cancel is not None and cancel.is_set():
+                raise StartCancelled("start cancelled")
             time.sleep(0.05)
         missing = sorted(want - self.alive_workers())
         raise TimeoutError(f"services not up after {timeout_s:.0f} s: {missing}")

@@ -33,6 +33,11 @@ class ServiceSettings(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     heartbeat_period_s: float = Field(1.0, gt=0, description="wall-clock heartbeat period")
+    router_lost_exit_s: float = Field(
+        30.0,
+        ge=0,
+        description="a service with no router for this long exits with status 1 (0: never)",
+    )
     log_level: str = "INFO"
 
 

@@ -58,8 +58,11 @@ def run_demo(
     seed: int = 0,
     timeout_s: float = 90.0,
     console: Console | None = None,
+    stop=None,
 ) -> dict[str, Any]:
-    """Run one trial with a progress display; write ``report.json`` and ``map.png``."""
+    """Run one trial with a progress display; write ``report.json`` and ``map.png``. ``stop``
+    (a ``threading.Event``, set on Ctrl-C) ends the trial early: the report then holds what was
+    measured so far, ``"interrupted": true``, and the map is drawn when a costmap had arrived."""
     out = Path(out)
     spec = TrialSpec(layout, "navpatch", seed=seed, timeout_s=timeout_s)
     columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"))
@@ -70,11 +73,15 @@ def run_demo(
             info = f"t {t:5.1f} s  frames {status['frames']}  events {status['events']}"
             bar.update(task, completed=t, info=f"{info}  {status['nav']}")
 
-        result = run_trial(spec, out, transport=transport, on_step=on_step)
+        result = run_trial(spec, out, transport=transport, on_step=on_step, stop=stop)
         bar.update(task, completed=timeout_s if result.record.timed_out else result.sim_time_s)
     report = demo_report(result, layout, seed)
+    report["interrupted"] = result.record.ended_by == "interrupted"
     (out / "report.json").write_text(json.dumps(report, indent=2))
-    cv2.imwrite(str(out / "map.png"), render_demo_map(result, SimWorld(load_layout(layout))))
+    if result.costmap is not None or not report["interrupted"]:
+        cv2.imwrite(str(out / "map.png"), render_demo_map(result, SimWorld(load_layout(layout))))
+    else:  # interrupted before a costmap: no map, and none of an earlier run left beside it
+        (out / "map.png").unlink(missing_ok=True)
     return report
 
 

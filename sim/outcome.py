@@ -85,7 +85,8 @@ class TrialRecord:
     ``collided``/``collision_with``: a hard collision (it ended the run). ``intrusions``: one
     plain dict per keep-out entry, at least ``t`` (s) and ``object`` (the zone's id).
     ``no_path``: the run ended (give-up or timeout) while the planner had no path.
-    ``ended_by``: "goal", "collision", "give_up" or "timeout" ("" when not recorded).
+    ``ended_by``: "goal", "collision", "give_up", "timeout" or "interrupted" (Ctrl-C: neither a
+    timeout nor a success; "" when not recorded).
     ``chain``: the failure chain of a failed run (``navpatch.sim.failure_chain``), plain data.
     ``curtain_ok`` is None when the layout's route holds no curtain to pass; ``objects`` may carry
     the run's ground truth (with its per-run visibility) so a list of records is self-contained.
@@ -129,7 +130,7 @@ class TrialRecord:
         if self.timed_out:
             return "timeout (no path)" if self.no_path else "timeout"
         if not self.reached_goal:
-            return "goal not reached"
+            return "interrupted" if self.ended_by == "interrupted" else "goal not reached"
         if self.curtain_ok is False:
             return "curtain avoided"
         return None

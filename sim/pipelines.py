@@ -19,7 +19,6 @@ import contextlib
 import json
 import logging
 import os
-import subprocess
 import sys
 import time
 from collections import deque
@@ -29,7 +28,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from navpatch.launcher import Child, Launcher
+from navpatch.launcher import Launcher
 from navpatch.nodes import SERVICES, build_node
 from navpatch.shared.bus import Bus, InprocBus
 from navpatch.shared.codec import decode
@@ -198,13 +197,7 @@ class SimLauncher(Launcher):
         entry = "import navpatch.sim.perception; import navpatch.cli as c; "
         entry += f"c.run_service_from_argv({name!r})"
         cmd = [sys.executable, "-c", entry, "--worker", worker, "--config", str(self.config_path)]
-        out = subprocess.DEVNULL
-        if self.log_dir is not None:
-            self.log_dir.mkdir(parents=True, exist_ok=True)
-            out = open(self.log_dir / f"{name}.log", "ab")  # noqa: SIM115 - owned by the child
-        proc = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT)
-        self.children[name] = Child(name, proc)
-        log.info("started %s with the sim backends (pid %d)", name, proc.pid)
+        self.popen(name, worker, cmd, env)  # bound to this launcher like the stock services
 
 
 class ZenohPipeline:

@@ -7,8 +7,9 @@ takes the corrected costmap and the noisy pose, and the robot moves. So a trial 
 the stages compute and is reproducible from its seed. The robot holds at its start until the
 pipeline has two VLM answers plus an evidence window (``TrialSpec.hold_until``). The trial ends
 at the goal, at a hard collision (the footprint touches a hard obstacle or an ADD object), after
-``give_up_s`` without a path, or at the timeout; a keep-out intrusion (an EXTEND object's
-ground-truth zone) is recorded and the trial goes on (SR strict and physical,
+``give_up_s`` without a path, at the timeout, or when its ``stop`` event is set (Ctrl-C: the
+record then holds what was measured so far, ``ended_by`` "interrupted"); a keep-out intrusion
+(an EXTEND object's ground-truth zone) is recorded and the trial goes on (SR strict and physical,
 ``navpatch.sim.outcome``). A failed trial's failure chain is built once, after the loop
 (``navpatch.sim.trial_log``).
 
@@ -28,6 +29,7 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import math
+import threading
 import time
 from collections import defaultdict
 from collections.abc import Callable
@@ -73,7 +75,8 @@ TRANSPORTS = tuple(PIPELINES)
 class ClosedLoop:
     """Runs one trial with every service of the pipeline on ``transport`` (inproc or zenoh).
 
-    ``on_step(t, status)`` is called after every control step (a progress display).
+    ``on_step(t, status)`` is called after every control step (a progress display); ``stop``,
+    once set, ends the loop before its next step (the trial is then recorded as interrupted).
     """
 
     def __init__(
@@ -82,10 +85,12 @@ class ClosedLoop:
         out: Path,
         transport: str = "inproc",
         on_step: Callable[[float, dict[str, Any]], None] | None = None,
+        stop: threading.Event | None = None,
     ):
         if transport not in TRANSPORTS:
             raise ValueError(f"unknown transport {transport!r}; known: {TRANSPORTS}")
         self.spec, self.out, self.transport, self.on_step = spec, out, transport, on_step
+        self.stop = stop
         out.mkdir(parents=True, exist_ok=True)
         self.layout = load_layout(spec.layout)
         self.truth_name = f"trial-{id(self)}"
@@ -196,6 +201,9 @@ class ClosedLoop:
         collided, collision_with, t, no_path_since, ended_by = False, None, 0.0, None, "timeout"
         hold_s = spec.start_hold_max_s
         while t <= spec.timeout_s:
+            if self.stop is not None and self.stop.is_set():
+                ended_by = "interrupted"
+                break
             # sensors of this step: LiDAR, pose, then the frame (truth before its RGB)
             x, y, yaw = robot.pose
             true_pose = Transform.from_xy_yaw(x, y, yaw)
@@ -291,7 +299,7 @@ class ClosedLoop:
             "collided": collided,
             "collision_with": collision_with,
             "curtain_ok": curtain_ok,
-            "timed_out": not reached and not collided,
+            "timed_out": not reached and not collided and ended_by != "interrupted",
             "no_path": nav.status is NavStatus.NO_PATH,
             "ended_by": ended_by,
             "start_hold_s": hold_s,
@@ -311,6 +319,9 @@ class ClosedLoop:
         }
 
 
-def run_trial(spec: TrialSpec, out: Path, transport: str = "inproc", on_step=None) -> TrialResult:
-    """Run one trial: services in this process (``inproc``) or as processes over ``zenoh``."""
-    return asyncio.run(ClosedLoop(spec, out, transport, on_step).run())
+def run_trial(
+    spec: TrialSpec, out: Path, transport: str = "inproc", on_step=None, stop=None
+) -> TrialResult:
+    """Run one trial: services in this process (``inproc``) or as processes over ``zenoh``;
+    ``stop`` (a ``threading.Event``) ends it early with what was measured so far."""
+    return asyncio.run(ClosedLoop(spec, out, transport, on_step, stop).run())
