@@ -14,19 +14,26 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from navpatch.cli_errors import DEBUG_HELP, App, global_options
+from navpatch.errors import UserError, check_out_dir, check_out_file, check_port_free
 from navpatch.nodes import SERVICES
-from navpatch.services.patches.config import STRATEGY_NAMES
+from navpatch.options import Perception, Profile, Strategy, Transport, plain
 
 HELP_NAMES = {"help_option_names": ["-h", "--help"]}  # -h too, on every command
-app = typer.Typer(
-    no_args_is_help=True, add_completion=False, help=__doc__, context_settings=HELP_NAMES
+app = App(
+    no_args_is_help=True,
+    add_completion=False,
+    help=__doc__,
+    pretty_exceptions_enable=False,
+    context_settings=HELP_NAMES,
 )
 bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks that write JSON results.")
 app.add_typer(bench_app, name="bench")
 console = Console(stderr=True, soft_wrap=True)
 
 ConfigOpt = Annotated[
-    Path | None, typer.Option("--config", "-c", help="YAML configuration file", exists=True)
+    Path | None,
+    typer.Option("--config", "-c", help="YAML configuration file", exists=True, dir_okay=False),
 ]
 
 
@@ -45,8 +52,10 @@ def root(
         bool,
         typer.Option("--version", callback=show_version, is_eager=True, help="print the version"),
     ] = False,
+    debug: Annotated[bool, typer.Option("--debug", help=DEBUG_HELP)] = False,
 ) -> None:
-    """Options before the command: ``navpatch --version``."""
+    """Options before the command: ``navpatch --debug replay ...``, ``navpatch --version``."""
+    global_options(debug)  # --debug: tracebacks instead of one-line errors
 
 
 def run_service_from_argv(name: str, argv: list[str] | None = None) -> None:
@@ -83,8 +92,9 @@ def up(
     ] = None,
     log_dir: Annotated[Path | None, typer.Option(help="write each service's log here")] = None,
     profile: Annotated[
-        str, typer.Option(help="all; robot: bridge fusion patches geometry; edge: vlm grounding")
-    ] = "all",
+        Profile,
+        typer.Option(help="all; robot: bridge fusion patches geometry; edge: vlm grounding"),
+    ] = Profile.ALL,
     router_config: Annotated[
         Path | None,
         typer.Option(help="router JSON5 of deploy/zenoh (access control, TLS link)", exists=True),
@@ -105,7 +115,7 @@ def up(
         list[str] | None, typer.Option(help="SERVICE=N workers, e.g. grounding=3 (repeat)")
     ] = None,
     perception: Annotated[
-        str | None,
+        Perception | None,
         typer.Option(
             help="scripted, or real: openai VLM + GroundingDINO/SAM 2.1 (default: config)"
         ),
@@ -114,10 +124,7 @@ def up(
         Path | None, typer.Option(help="grounding models: grounding-dino-tiny/, sam2.1-hiera-tiny/")
     ] = None,
     strategy: Annotated[
-        str | None,
-        typer.Option(
-            help="patch-update strategy: " + ", ".join(STRATEGY_NAMES) + " (default: config)"
-        ),
+        Strategy | None, typer.Option(help="patch-update strategy (default: config)")
     ] = None,
 ) -> None:
     """Start a router and the profile's services, each its own process; Ctrl-C stops them all."""
@@ -125,8 +132,7 @@ def up(
     from navpatch.perception import check, perception_overrides, to_env
     from navpatch.settings import load_settings
 
-    if profile not in PROFILES:
-        raise typer.BadParameter(f"unknown profile {profile!r}; known: {', '.join(PROFILES)}")
+    profile, perception, strategy = plain(profile), plain(perception), plain(strategy)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
     names = [s.strip() for s in services.split(",") if s.strip()] if services else PROFILES[profile]
     counts = {}
@@ -138,13 +144,14 @@ def up(
     try:  # the backends' settings, checked before anything starts
         overrides = perception_overrides(perception, model_dir)
         if strategy is not None:
-            if strategy not in STRATEGY_NAMES:
-                known = ", ".join(STRATEGY_NAMES)
-                raise ValueError(f"--strategy {strategy!r}: choose from {known}")
             overrides["patches"] = {"strategy": strategy}
         check(load_settings(config, **overrides), names, model_dir is not None)
-    except ValueError as exc:
+    except UserError:  # a file's mistake: its own line, status 1
+        raise
+    except ValueError as exc:  # the options do not fit together: a usage error
         raise typer.BadParameter(str(exc)) from exc
+    if not listen and not router_config:  # the port, before anything starts
+        check_port_free(port)
     stop = False
 
     def on_signal(*_):
@@ -190,9 +197,10 @@ def replay(
     synthetic: Annotated[bool, typer.Option("--synthetic", help="the synthetic scenario")] = False,
     config: ConfigOpt = None,
     transport: Annotated[
-        str | None, typer.Option(help="zenoh (processes) or inproc; default zenoh, a bag inproc")
+        Transport | None,
+        typer.Option(help="zenoh (processes) or inproc; default zenoh, a bag inproc"),
     ] = None,
-    strategy: Annotated[str | None, typer.Option(help="patch-update strategy")] = None,
+    strategy: Annotated[Strategy | None, typer.Option(help="patch-update strategy")] = None,
     realtime: Annotated[bool, typer.Option(help="a bag at its recorded pace")] = False,
     rate: Annotated[float, typer.Option(min=0.01, help="with --realtime: speed factor")] = 1.0,
     seed: int = 0,
@@ -205,6 +213,8 @@ def replay(
     events.json and summary.json."""
     if synthetic == (bag is not None):
         raise typer.BadParameter("give a BAG or --synthetic (not both)")
+    transport, strategy = plain(transport), plain(strategy)
+    check_out_dir(out)
     from navpatch import replay as rp
 
     logging.basicConfig(level=logging.WARNING)
@@ -228,6 +238,12 @@ def replay(
     else:
         transport = transport or "inproc"
         overrides = {"patches": {"strategy": strategy}} if strategy else None
+        from navpatch.ros.bag import bag_info
+
+        try:  # a bag that does not read is refused before --out is made
+            bag_info(bag)
+        except Exception as exc:
+            raise UserError(f"not a readable rosbag2 or MCAP ({exc})", bag) from None
         try:
             summary, _ = rp.replay_bag(
                 bag,
@@ -239,8 +255,10 @@ def replay(
                 progress=True,
                 overrides=overrides,
             )
-        except (ValueError, RuntimeError) as exc:
-            raise typer.BadParameter(str(exc)) from exc
+        except UserError:
+            raise
+        except (ValueError, RuntimeError, OSError) as exc:  # a bag that does not read
+            raise UserError(str(exc) or type(exc).__name__, bag) from exc
         info = summary["bag"]
         console.print(
             f"bag: {info['messages_read']} messages read, published {info['published']}, "
@@ -285,6 +303,7 @@ def record(
         raise typer.BadParameter("--out must name a .mcap file")
     if out.exists():
         raise typer.BadParameter(f"{out} exists already")
+    check_out_file(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     logging.basicConfig(level=logging.WARNING)
     settings = load_settings(config)
@@ -303,6 +322,10 @@ def record(
         return await record_over_zenoh(out, settings, duration, stop, wait_s, wall_clock_base)
 
     counts = asyncio.run(go())
+    if not counts:  # an empty recording is a failure, and no file is left for it
+        out.unlink(missing_ok=True)
+        hint = "is the pipeline running, with this robot_id?"
+        raise UserError(f"no message arrived from the router, nothing recorded; {hint}", out)
     got = ", ".join(f"{n} on {topic}" for topic, n in sorted(counts.items())) or "no messages"
     console.print(f"wrote {out}: {got}")
 

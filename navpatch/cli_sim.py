@@ -14,6 +14,8 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from navpatch.errors import check_out_dir
+from navpatch.options import Transport, plain
 from navpatch.sim import BENCH_TIMEOUT_S
 
 bench_app = typer.Typer()
@@ -76,6 +78,7 @@ def bench_ablation(
     from navpatch.sim.ablation import run_ablation
     from navpatch.sim.trial import CONFIGURATIONS
 
+    check_out_dir(out)
     logging.basicConfig(level=logging.WARNING)
     try:
         report = run_ablation(
@@ -117,6 +120,7 @@ def bench_calibrate(
     """Calibrate the error models by their file's protocol; writes calibration.json."""
     from navpatch.sim.calibration import run_calibration, write_calibration
 
+    check_out_dir(out)
     logging.basicConfig(level=logging.WARNING)
     try:
         report = run_calibration(
@@ -149,7 +153,9 @@ def bench_calibrate(
 def sim_demo(
     out: Annotated[Path, typer.Option("--out", help="output folder")],
     layout: Annotated[str, typer.Option(help="layout name, stem or file")] = "mixed_a",
-    transport: Annotated[str, typer.Option(help="zenoh (processes) or inproc")] = "zenoh",
+    transport: Annotated[
+        Transport, typer.Option(help="zenoh (processes) or inproc")
+    ] = Transport.ZENOH,
     seed: Annotated[int, typer.Option(help="trial seed")] = 0,
     timeout_s: Annotated[float, typer.Option(help="trial timeout, sim seconds")] = 90.0,
 ) -> None:
@@ -157,9 +163,15 @@ def sim_demo(
     from navpatch.lifecycle import sigint_event
     from navpatch.sim.demo import run_demo
     from navpatch.sim.failure_chain import describe
+    from navpatch.sim.layout import load_layout
 
-    if transport not in ("zenoh", "inproc"):
-        raise typer.BadParameter(f"unknown transport {transport!r}; use zenoh or inproc")
+    transport = plain(transport)
+    if timeout_s <= 0:
+        raise typer.BadParameter(
+            f"{timeout_s:g} s: a trial needs a positive timeout", None, None, "--timeout-s"
+        )
+    check_out_dir(out)  # refused at the start: nothing written
+    load_layout(layout)  # a layout error names the file and the object
     logging.basicConfig(level=logging.WARNING)
     stop = sigint_event()  # Ctrl-C ends the trial cleanly; a second one aborts
     console.print(f"running {layout} over {transport}; Ctrl-C stops and writes what was measured")

@@ -14,16 +14,16 @@ import os
 from pathlib import Path
 from typing import Any, ClassVar
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
 
+from navpatch.errors import UserError, from_validation, read_yaml
 from navpatch.services.bridge.config import BridgeConfig
 from navpatch.services.fusion.config import FusionConfig
 from navpatch.services.geometry.config import GeometryConfig
 from navpatch.services.grounding.config import GroundingConfig
 from navpatch.services.patches.config import PatchConfig
 from navpatch.services.vlm.config import VlmConfig
-from navpatch.shared import yamlio
 from navpatch.shared.zenoh_bus import ZenohSettings
 
 log = logging.getLogger(__name__)
@@ -78,18 +78,31 @@ class NavPatchSettings(BaseSettings):
 
 def load_settings(path: str | Path | None = None, **overrides: Any) -> NavPatchSettings:
     """Settings from ``path`` (or ``$NAVPATCH_CONFIG``), the environment and ``overrides``."""
+    what = "configuration file" if path else "configuration file (NAVPATCH_CONFIG)"
     path = path or os.environ.get("NAVPATCH_CONFIG")
     data: dict[str, Any] = {}
     if path:
-        text = Path(path).read_text()
-        data = yamlio.safe_load(text) or {}
+        data = read_yaml(path, what) or {}
         if not isinstance(data, dict):
-            raise ValueError(f"{path}: a configuration file must hold a mapping")
+            raise UserError("a configuration file must hold a mapping", path)
     NavPatchSettings._yaml_data = data
     try:
         return NavPatchSettings(**overrides)
+    except ValidationError as exc:
+        raise _config_error(exc, path, data, overrides) from None
     finally:
         NavPatchSettings._yaml_data = {}
+
+
+def _config_error(exc: ValidationError, path, data: dict, overrides: dict) -> UserError:
+    """Where a bad value came from: the file, an option, or a ``NAVPATCH_...`` variable."""
+    loc = tuple(exc.errors()[0]["loc"])
+    source = path
+    if loc and loc[0] in overrides:
+        source = "option"
+    elif loc and loc[0] not in data:
+        source = "environment (NAVPATCH_" + "__".join(str(k).upper() for k in loc) + ")"
+    return from_validation(exc, source, data)
 
 
 def effective_config(settings: NavPatchSettings) -> str:

@@ -21,9 +21,9 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from navpatch.shared import yamlio
+from navpatch.errors import from_validation, read_yaml
 from navpatch.shared.schemas import Action, ExtendMode, ExtentLevel
 
 from .collision import Disc, points_in_polygon, polygons_intersect
@@ -250,6 +250,10 @@ class Layout(Spec):
             if not self.room.inside(pose.xy)[0]:
                 raise ValueError(f"layout {self.name}: {label} lies outside the room")
         solids = [*self.room.walls, *self.room.obstacles]
+        for label, pose in (("start", self.start), ("goal", self.goal)):
+            for solid in solids:  # the planner could never reach it: a timeout, not an error
+                if points_in_polygon(pose.xy, solid.footprint())[0]:
+                    raise ValueError(f"layout {self.name}: {label} lies inside {solid.name}")
         for obj in self.objects:
             for fp in obj.part_footprints():
                 if not self.room.inside(fp).all():
@@ -276,7 +280,11 @@ def load_layout(source: str | Path) -> Layout:
         if key not in shipped:
             raise ValueError(f"no layout file {source!r}; shipped layouts: {sorted(shipped)}")
         path = shipped[key]
-    return Layout.model_validate(yamlio.safe_load(path.read_text()))
+    data = read_yaml(path, "layout file")
+    try:
+        return Layout.model_validate(data)
+    except ValidationError as exc:  # objects by name, not by index, and the file named
+        raise from_validation(exc, path, data) from None
 
 
 def shipped_layouts() -> dict[str, Path]:

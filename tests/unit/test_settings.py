@@ -3,8 +3,8 @@
 import json
 
 import pytest
-from pydantic import ValidationError
 
+from navpatch.errors import UserError
 from navpatch.settings import effective_config, load_settings
 
 
@@ -44,10 +44,10 @@ def test_yaml_then_environment(tmp_path, monkeypatch):
 def test_unknown_keys_and_bad_values_are_errors(tmp_path):
     cfg = tmp_path / "c.yaml"
     cfg.write_text("geometry:\n  cluster_distanse_m: 0.2\n")
-    with pytest.raises(ValidationError, match="cluster_distanse_m"):
-        load_settings(cfg)
+    with pytest.raises(UserError, match=r"c\.yaml:geometry\.cluster_distanse_m: unknown key"):
+        load_settings(cfg)  # the file and the field named, as the CLI prints them
     cfg.write_text("patches:\n  strategy: best\n")
-    with pytest.raises(ValidationError, match="navpatch"):
+    with pytest.raises(UserError, match=r"c\.yaml:patches\.strategy: unknown strategy 'best'"):
         load_settings(cfg)
     cfg.write_text("- a list\n")
     with pytest.raises(ValueError, match="mapping"):
