@@ -7,42 +7,61 @@ OUT    ?= out
 
 .PHONY: demo demo-synthetic test lint format bench calibrate ablation clean venv
 
-venv: $(VENV)/.installed
+# Each target installs the extras it needs, no more: the demo the simulator (`sim`), the tests
+# everything they import (`dev`, `sim`, `grounding`: torch and transformers, about 1.8 GB).
+PIP = $(BIN)/python -m pip install --quiet --disable-pip-version-check
 
-$(VENV)/.installed: pyproject.toml
+venv: $(VENV)/.installed-all
+
+$(VENV)/.created:
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	# torch pinned exactly: 2.13.0 is the CPU wheel on this machine's index (any other request
-	# resolves to a multi-GB CUDA build); the grounding extra then finds it already installed
-	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e '.[dev,sim,grounding]'
+	$(PIP) --upgrade pip
 	touch $@
 
-demo: venv
+$(VENV)/.installed-base: pyproject.toml $(VENV)/.created
+	$(PIP) -e .
+	touch $@
+
+$(VENV)/.installed-sim: pyproject.toml $(VENV)/.created
+	$(PIP) -e '.[sim]'
+	touch $@
+
+$(VENV)/.installed-dev: pyproject.toml $(VENV)/.created
+	$(PIP) -e '.[dev]'
+	touch $@
+
+$(VENV)/.installed-all: pyproject.toml $(VENV)/.created
+	# torch pinned exactly: 2.13.0 is the CPU wheel on this machine's index (any other request
+	# resolves to a multi-GB CUDA build); the grounding extra then finds it already installed
+	$(PIP) torch==2.13.0
+	$(PIP) -e '.[dev,sim,grounding]'
+	touch $@ $(VENV)/.installed-base $(VENV)/.installed-sim $(VENV)/.installed-dev
+
+demo: $(VENV)/.installed-sim
 	$(BIN)/navpatch sim demo --layout mixed_a --transport zenoh --out $(OUT)/demo
 
-demo-synthetic: venv
+demo-synthetic: $(VENV)/.installed-base
 	$(BIN)/navpatch replay --synthetic --out $(OUT)/demo-synthetic
 
-test: venv
+test: $(VENV)/.installed-all
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/pytest -q
 
-lint: venv
+lint: $(VENV)/.installed-dev
 	$(BIN)/ruff check .
 
-format: venv
+format: $(VENV)/.installed-dev
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
 
-bench: venv
+bench: $(VENV)/.installed-base
 	$(BIN)/navpatch bench latency --out $(OUT)/bench
 
-calibrate: venv
+calibrate: $(VENV)/.installed-sim
 	$(BIN)/navpatch bench calibrate --out $(OUT)/calibration
 
-ablation: venv
+ablation: $(VENV)/.installed-sim
 	$(BIN)/navpatch bench ablation --trials 10 --out $(OUT)/ablation
 
 clean:
