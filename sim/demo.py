@@ -28,9 +28,15 @@ from typing import Any
 import cv2
 import numpy as np
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-from navpatch.picture import ACTION_COLOURS_BGR, render_costmap
+from navpatch.picture import (
+    ACTION_COLOURS_BGR,
+    COSTMAP_LEGEND,
+    legend_panel,
+    render_costmap,
+    scale_bar,
+)
 from navpatch.replay import event_record
 from navpatch.shared.grid import GridSpec
 from navpatch.shared.messages import Detections, RgbImage
@@ -48,6 +54,15 @@ KEEPOUT_BGR = (200, 0, 200)
 CHAIN_BGR = (0, 0, 230)
 PATH_BGR = (200, 90, 0)
 DISTRACTOR_BGR = (120, 120, 120)
+START_BGR, GOAL_BGR = (160, 130, 0), (90, 0, 120)  # teal and plum: no action's colour
+NAV_WORDS = {
+    "idle": "no goal",
+    "waiting": "waiting for the first costmap",
+    "following": "driving",
+    "no_path": "no path (stopped, replanning)",
+    "reached": "goal reached",
+}
+"""The progress line's words for the controller's states (``NavStatus``)."""
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 
 
@@ -66,12 +81,14 @@ def run_demo(
     out = Path(out)
     spec = TrialSpec(layout, "navpatch", seed=seed, timeout_s=timeout_s)
     columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"))
-    with Progress(*columns, TimeElapsedColumn(), console=console, transient=False) as bar:
+    eta = (TextColumn("at most"), TimeRemainingColumn())  # the bar runs to the sim timeout
+    with Progress(*columns, TimeElapsedColumn(), *eta, console=console, transient=False) as bar:
         task = bar.add_task(f"{layout} over {transport}", total=timeout_s, info="starting services")
 
         def on_step(t: float, status: dict[str, Any]) -> None:
-            info = f"t {t:5.1f} s  frames {status['frames']}  events {status['events']}"
-            bar.update(task, completed=t, info=f"{info}  {status['nav']}")
+            nav = NAV_WORDS.get(str(status["nav"]), str(status["nav"]))
+            info = f"sim {t:5.1f} s  frames {status['frames']}  patch events {status['events']}"
+            bar.update(task, completed=t, info=f"{info}  {nav}")
 
         result = run_trial(spec, out, transport=transport, on_step=on_step, stop=stop)
         bar.update(task, completed=timeout_s if result.record.timed_out else result.sim_time_s)
@@ -79,7 +96,9 @@ def run_demo(
     report["interrupted"] = result.record.ended_by == "interrupted"
     (out / "report.json").write_text(json.dumps(report, indent=2))
     if result.costmap is not None or not report["interrupted"]:
-        cv2.imwrite(str(out / "map.png"), render_demo_map(result, SimWorld(load_layout(layout))))
+        title = f"{layout}, seed {seed}, strategy navpatch, over {transport}"
+        picture = render_demo_map(result, SimWorld(load_layout(layout)), title)
+        cv2.imwrite(str(out / "map.png"), picture)
     else:  # interrupted before a costmap: no map, and none of an earlier run left beside it
         (out / "map.png").unlink(missing_ok=True)
     return report
@@ -162,8 +181,9 @@ class _Canvas:
         cv2.putText(self.image, label, (c[0] + 8, c[1] - 6), FONT, 0.45, colour, 1, cv2.LINE_AA)
 
 
-def render_demo_map(result: TrialResult, world: SimWorld) -> np.ndarray:
-    """The BGR picture of ``map.png`` (see the module docstring)."""
+def render_demo_map(result: TrialResult, world: SimWorld, title: str = "") -> np.ndarray:
+    """The BGR picture of ``map.png`` (see the module docstring), ``title`` above it, a scale
+    bar in the map's lower left corner."""
     cm = result.costmap
     if cm is None:
         raise RuntimeError("the trial produced no costmap")
@@ -178,10 +198,15 @@ def render_demo_map(result: TrialResult, world: SimWorld) -> np.ndarray:
         cv2.polylines(canvas.image, [canvas.px(result.path[:, :2])], False, PATH_BGR, 2)
         canvas.outline(Robot(*result.path[-1]).footprint(), PATH_BGR, 2)  # where it ended
     layout = world.layout
-    canvas.marker(layout.start.xy, (0, 140, 0), "start")
-    canvas.marker(layout.goal.xy, (0, 0, 200), "goal")
+    canvas.marker(layout.start.xy, START_BGR, "start")
+    canvas.marker(layout.goal.xy, GOAL_BGR, "goal")
     _draw_chain(canvas, result.record.chain, world)
-    return _beside(canvas.image, _camera_panel(result.extras.get("inset"), result))
+    scale_bar(canvas.image, cm.grid.resolution_m / canvas.scale)
+    picture = _beside(canvas.image, _camera_panel(result.extras.get("inset"), result))
+    top = np.full((28, picture.shape[1], 3), 255, np.uint8)
+    text = f"{title + ': ' if title else ''}final costmap (map frame: x right, y up)"
+    cv2.putText(top, text, (6, 19), FONT, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    return np.vstack([top, picture])
 
 
 def _draw_chain(canvas: _Canvas, chain, world: SimWorld) -> None:
@@ -204,7 +229,7 @@ def _camera_panel(inset: tuple[RgbImage, Detections | None] | None, result: Tria
     if inset is not None:
         rgb, dets = inset
         frame = cv2.cvtColor(np.ascontiguousarray(rgb.image), cv2.COLOR_RGB2BGR)
-        caption = f"frame {rgb.seq} at {rgb.stamp:.1f} s"
+        caption = f"camera (image frame) #{rgb.seq} at {rgb.stamp:.1f} s"
         for d in dets.detections if dets is not None else []:
             colour = ACTION_COLOURS_BGR[d.action.value]
             mask = d.mask.to_array()
@@ -218,20 +243,26 @@ def _camera_panel(inset: tuple[RgbImage, Detections | None] | None, result: Tria
     else:
         frame, caption = np.full((240, width, 3), 200, np.uint8), "no camera frame"
     rec = result.record
-    lines = [
+    about = [
         (caption, (0, 0, 0)),
-        ("patch cells and object outlines by action:", (0, 0, 0)),
-        *((f"  {a}", ACTION_COLOURS_BGR[a]) for a in ("ADD", "REMOVE", "EXTEND")),
-        ("keep-out zones (outline)", KEEPOUT_BGR),
+        ("  newest frame with detections: masks, boxes by action", (0, 0, 0)),
+        ("map: cells, patches (and object outlines by action)", (0, 0, 0)),
+    ]
+    swatches = [
+        *COSTMAP_LEGEND,
+        ("ground-truth keep-out zone (outline)", KEEPOUT_BGR),
+        ("other object (outline)", DISTRACTOR_BGR),
         ("robot path and final footprint", PATH_BGR),
+        ("start", START_BGR),
+        ("goal", GOAL_BGR),
+    ]
+    outcome = [
         (f"outcome: {'success' if rec.success else rec.failure}", (0, 0, 0)),
         *((line, CHAIN_BGR) for line in describe(rec.chain)),
         (f"sim {result.sim_time_s:.1f} s, {len(result.events)} patch events", (0, 0, 0)),
     ]
-    legend = np.full((18 * len(lines) + 10, width, 3), 255, np.uint8)
-    for i, (text, colour) in enumerate(lines):
-        cv2.putText(legend, text, (6, 18 * (i + 1)), FONT, 0.45, colour, 1, cv2.LINE_AA)
-    return np.vstack([frame, legend])
+    parts = [legend_panel(about, width, swatch=False), legend_panel(swatches, width)]
+    return np.vstack([frame, *parts, legend_panel(outcome, width, swatch=False)])
 
 
 def _beside(left: np.ndarray, right: np.ndarray, gap: int = 8) -> np.ndarray:
