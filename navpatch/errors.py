@@ -11,12 +11,14 @@ and gives a YAML error its line and column.
 
 from __future__ import annotations
 
+import difflib
 import tempfile
+import typing
 from pathlib import Path
 from typing import Any
 
 import yaml
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 from navpatch.shared import yamlio
 
@@ -57,13 +59,42 @@ def field_path(loc: tuple[Any, ...], data: Any = None) -> str:
     return ".".join(parts)
 
 
-def from_validation(exc: ValidationError, file: str | Path | None, data: Any = None) -> UserError:
-    """The first of pydantic's errors as a ``UserError`` (the count of the others appended)."""
+def _model_in(annotation: Any) -> type[BaseModel] | None:
+    """The first pydantic model inside an annotation (``X | None``, ``list[X]``, ``Annotated``)."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    for arg in typing.get_args(annotation):
+        if (found := _model_in(arg)) is not None:
+            return found
+    return None
+
+
+def known_keys(model: type[BaseModel] | None, loc: tuple[Any, ...]) -> list[str]:
+    """The field names of the model that holds ``loc``'s last key (empty where unknown)."""
+    for key in loc[:-1]:
+        if model is None:
+            return []
+        if not isinstance(key, int):  # a list index keeps the item's model
+            field = model.model_fields.get(key)
+            model = _model_in(field.annotation) if field is not None else None
+    return list(model.model_fields) if model is not None else []
+
+
+def from_validation(
+    exc: ValidationError,
+    file: str | Path | None,
+    data: Any = None,
+    model: type[BaseModel] | None = None,
+) -> UserError:
+    """The first of pydantic's errors as a ``UserError`` (the count of the others appended);
+    ``model``, the validated class, lets an unknown key name the closest known one."""
     errors = exc.errors()
     first = errors[0]
     message = first["msg"].removeprefix("Value error, ")
     if first["type"] == "extra_forbidden":
-        message = "unknown key (a typo?)"
+        loc = tuple(first["loc"])
+        close = difflib.get_close_matches(str(loc[-1]), known_keys(model, loc), n=1)
+        message = f"unknown key (did you mean {close[0]}?)" if close else "unknown key (a typo?)"
     elif (
         "input" in first
         and first["type"] not in ("missing",)

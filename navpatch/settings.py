@@ -102,7 +102,7 @@ def _config_error(exc: ValidationError, path, data: dict, overrides: dict) -> Us
         source = "option"
     elif loc and loc[0] not in data:
         source = "environment (NAVPATCH_" + "__".join(str(k).upper() for k in loc) + ")"
-    return from_validation(exc, source, data)
+    return from_validation(exc, source, data, NavPatchSettings)
 
 
 def effective_config(settings: NavPatchSettings) -> str:

@@ -284,7 +284,7 @@ def load_layout(source: str | Path) -> Layout:
     try:
         return Layout.model_validate(data)
     except ValidationError as exc:  # objects by name, not by index, and the file named
-        raise from_validation(exc, path, data) from None
+        raise from_validation(exc, path, data, Layout) from None
 
 
 def shipped_layouts() -> dict[str, Path]:
