@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import logging
 import signal
 import sys
 import time
@@ -18,6 +17,8 @@ from navpatch.cli_errors import DEBUG_HELP, App, global_options
 from navpatch.errors import UserError, check_out_dir, check_out_file, check_port_free
 from navpatch.nodes import SERVICES
 from navpatch.options import Perception, Profile, Strategy, Transport, plain
+from navpatch.progress import exit_summary
+from navpatch.runtime import setup_logging
 
 HELP_NAMES = {"help_option_names": ["-h", "--help"]}  # -h too, on every command
 app = App(
@@ -133,7 +134,7 @@ def up(
     from navpatch.settings import load_settings
 
     profile, perception, strategy = plain(profile), plain(perception), plain(strategy)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
+    setup_logging("INFO")
     names = [s.strip() for s in services.split(",") if s.strip()] if services else PROFILES[profile]
     counts = {}
     for item in workers or []:
@@ -184,7 +185,7 @@ def up(
             time.sleep(0.2)
     finally:
         codes = launcher.stop()
-        console.print(f"stopped: {codes}")
+        console.print(exit_summary(codes))
 
 
 @app.command()
@@ -217,7 +218,7 @@ def replay(
     check_out_dir(out)
     from navpatch import replay as rp
 
-    logging.basicConfig(level=logging.WARNING)
+    setup_logging("WARNING")
     t0 = time.perf_counter()
     if synthetic:
         transport = transport or "zenoh"
@@ -305,7 +306,7 @@ def record(
         raise typer.BadParameter(f"{out} exists already")
     check_out_file(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    logging.basicConfig(level=logging.WARNING)
+    setup_logging("WARNING")
     settings = load_settings(config)
     if connect:
         zenoh = settings.zenoh.model_copy(update={"mode": "client", "connect": [connect]})

@@ -7,12 +7,13 @@ small; the benchmark modules are imported inside the commands, on demand.
 from __future__ import annotations
 
 import json
-import logging
 from pathlib import Path
 from typing import Annotated
 
 import typer
 from rich.console import Console
+
+from navpatch.runtime import setup_logging
 
 bench_app = typer.Typer()
 console = Console(stderr=True, soft_wrap=True)
@@ -34,7 +35,7 @@ def bench_latency(
     """Detection-to-commit latency (Zenoh and in-process), stage compute, fusion time."""
     from navpatch.bench import run_latency_bench
 
-    logging.basicConfig(level=logging.WARNING)
+    setup_logging("WARNING")
     result = run_latency_bench(out, trials=trials)
     console.print_json(json.dumps(result))
 
@@ -77,7 +78,7 @@ def bench_grounding(
         counts = [int(n) for n in phrases.split(",") if n.strip()]
     except ValueError:
         raise typer.BadParameter(f"--phrases {phrases!r}: expected numbers like 1,4,8") from None
-    logging.basicConfig(level=logging.WARNING)
+    setup_logging("WARNING")
     try:
         result = run_grounding_bench(
             out,

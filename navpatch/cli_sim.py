@@ -6,7 +6,6 @@ small; everything of ``navpatch.sim`` is imported inside the commands, on demand
 
 from __future__ import annotations
 
-import logging
 from pathlib import Path
 from typing import Annotated
 
@@ -16,6 +15,7 @@ from rich.table import Table
 
 from navpatch.errors import check_out_dir
 from navpatch.options import Transport, plain
+from navpatch.runtime import setup_logging
 from navpatch.sim import BENCH_TIMEOUT_S
 
 bench_app = typer.Typer()
@@ -79,7 +79,7 @@ def bench_ablation(
     from navpatch.sim.trial import CONFIGURATIONS
 
     check_out_dir(out)
-    logging.basicConfig(level=logging.WARNING)
+    setup_logging("WARNING")
     try:
         report = run_ablation(
             out,
@@ -121,7 +121,7 @@ def bench_calibrate(
     from navpatch.sim.calibration import run_calibration, write_calibration
 
     check_out_dir(out)
-    logging.basicConfig(level=logging.WARNING)
+    setup_logging("WARNING")
     try:
         report = run_calibration(
             out,
@@ -172,7 +172,7 @@ def sim_demo(
         )
     check_out_dir(out)  # refused at the start: nothing written
     load_layout(layout)  # a layout error names the file and the object
-    logging.basicConfig(level=logging.WARNING)
+    setup_logging("WARNING")
     stop = sigint_event()  # Ctrl-C ends the trial cleanly; a second one aborts
     console.print(f"running {layout} over {transport}; Ctrl-C stops and writes what was measured")
     report = run_demo(out, layout, transport, seed, timeout_s, console=console, stop=stop)

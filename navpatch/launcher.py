@@ -285,7 +285,10 @@ class Launcher:
             if rc is not None and not child.reported:
                 child.reported = True
                 dead.append(cid)
-                log.error("service %s exited with code %s", cid, rc)
+                if rc == 0:  # a clean exit is news, not an error
+                    log.info("service %s exited cleanly", cid)
+                else:
+                    log.error("service %s exited with code %s", cid, rc)
         return dead
 
     def stop(self, grace_s: float = 5.0) -> dict[str, int | None]:
