@@ -34,6 +34,9 @@ def bench_latency(
 ) -> None:
     """Detection-to-commit latency (Zenoh and in-process), stage compute, fusion time."""
     from navpatch.bench import run_latency_bench
+    from navpatch.errors import check_out_dir
+
+    check_out_dir(out)  # refused at the start: nothing written
 
     setup_logging("WARNING")
     result = run_latency_bench(out, trials=trials)
@@ -69,6 +72,9 @@ def bench_grounding(
 ) -> None:
     """GroundingDINO + SAM 2.1 per-frame latency for 1, 4, 8 phrases; writes grounding.json."""
     from navpatch.bench_grounding import run_grounding_bench, summary
+    from navpatch.errors import check_out_dir
+
+    check_out_dir(out)  # refused at the start: nothing written
 
     if sum((model_dir is not None, random_weights, tiny)) != 1:
         raise typer.BadParameter(

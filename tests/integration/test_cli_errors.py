@@ -99,6 +99,8 @@ CASES = [  # id, arguments, exit status, what the one line holds, files, environ
          ["f.txt: --out must be a folder"], {"f.txt": "x"}),
     Case("--out under a file", ["replay", "--synthetic", "--out", "f.txt/run"], 1,
          ["f.txt/run: --out: f.txt is a file"], {"f.txt": "x"}),
+    Case("bench --out is a file", ["bench", "latency", "--out", "f.txt"], 1,
+         ["f.txt: --out must be a folder"], {"f.txt": "x"}),
     Case("--out unwritable", ["replay", "--synthetic", "--out", "/proc/navpatch_out"], 1,
          ["/proc/navpatch_out: --out: cannot write in /proc"]),
     Case("unknown --transport", ["replay", "--synthetic", "--out", "o", "--transport", "tcp"],
