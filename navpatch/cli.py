@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Annotated
@@ -91,7 +92,10 @@ def up(
     services: Annotated[
         str | None, typer.Option(help="comma-separated services (default: the profile's)")
     ] = None,
-    log_dir: Annotated[Path | None, typer.Option(help="write each service's log here")] = None,
+    log_dir: Annotated[
+        Path | None,
+        typer.Option(help="each service's log (default: $XDG_STATE_HOME/navpatch/logs/up-TIME)"),
+    ] = None,
     profile: Annotated[
         Profile,
         typer.Option(help="all; robot: bridge fusion patches geometry; edge: vlm grounding"),
@@ -129,7 +133,8 @@ def up(
     ] = None,
 ) -> None:
     """Start a router and the profile's services, each its own process; Ctrl-C stops them all."""
-    from navpatch.launcher import PROFILES, Launcher
+    from navpatch.launcher import PROFILES, Launcher, ServiceDied, StartCancelled
+    from navpatch.lifecycle import default_log_dir
     from navpatch.perception import check, perception_overrides, to_env
     from navpatch.settings import load_settings
 
@@ -153,14 +158,15 @@ def up(
         raise typer.BadParameter(str(exc)) from exc
     if not listen and not router_config:  # the port, before anything starts
         check_port_free(port)
-    stop = False
+    stopping = threading.Event()  # Ctrl-C/SIGTERM: during start, cancel it; then, stop
 
     def on_signal(*_):
-        nonlocal stop
-        stop = True
+        stopping.set()
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
+    log_dir = log_dir or default_log_dir()
+    console.print(f"service logs: {log_dir}")
     launcher = Launcher(
         config_path=str(config) if config else None,
         services=names,
@@ -175,17 +181,26 @@ def up(
         connect=connect or None,
         extra_env=to_env(overrides),
     )
-    launcher.start()
+    code = 0
     try:
-        launcher.wait_ready(60)
+        launcher.start()
+        launcher.wait_ready(60, cancel=stopping)
         console.print(f"[green]up[/]: {', '.join(names)} on {launcher.endpoint}; Ctrl-C stops")
-        while not stop:
+        while not stopping.is_set():
             for name in launcher.check():
-                console.print(f"[red]service {name} died[/] (see its log)")
+                console.print(f"[red]service {name} died[/] (see {log_dir / (name + '.log')})")
             time.sleep(0.2)
+    except ServiceDied as exc:  # a service died before the graph was ready: stop the rest
+        console.print(f"error: {exc}", markup=False, highlight=False)
+        code = 1
+    except StartCancelled:
+        console.print("interrupted during start; stopping the services")
+        code = 130
     finally:
         codes = launcher.stop()
         console.print(exit_summary(codes))
+    if code:
+        raise typer.Exit(code)
 
 
 @app.command()

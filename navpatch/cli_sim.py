@@ -160,7 +160,7 @@ def sim_demo(
     timeout_s: Annotated[float, typer.Option(help="trial timeout, sim seconds")] = 90.0,
 ) -> None:
     """One closed-loop trial with a progress display; writes report.json and map.png."""
-    from navpatch.lifecycle import sigint_event
+    from navpatch.lifecycle import StartCancelled, sigint_event
     from navpatch.sim.demo import run_demo
     from navpatch.sim.failure_chain import describe
     from navpatch.sim.layout import load_layout
@@ -175,7 +175,11 @@ def sim_demo(
     setup_logging("WARNING")
     stop = sigint_event()  # Ctrl-C ends the trial cleanly; a second one aborts
     console.print(f"running {layout} over {transport}; Ctrl-C stops and writes what was measured")
-    report = run_demo(out, layout, transport, seed, timeout_s, console=console, stop=stop)
+    try:
+        report = run_demo(out, layout, transport, seed, timeout_s, console=console, stop=stop)
+    except StartCancelled:  # Ctrl-C before the first step: the services are stopped again
+        console.print("interrupted while the services started: nothing measured, no report")
+        raise typer.Exit(130) from None
     table = Table(title=f"{report['layout']} over {transport} ({report['wall_time_s']:.0f} s)")
     table.add_column("outcome")
     table.add_column("value", justify="right")

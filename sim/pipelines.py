@@ -18,6 +18,7 @@ import asyncio
 import contextlib
 import json
 import logging
+import math
 import os
 import sys
 import time
@@ -29,6 +30,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from navpatch.launcher import Launcher
+from navpatch.lifecycle import StartCancelled
 from navpatch.nodes import SERVICES, build_node
 from navpatch.shared.bus import Bus, InprocBus
 from navpatch.shared.codec import decode
@@ -213,7 +215,7 @@ class ZenohPipeline:
         lp = self.loop
         self.up = SimLauncher(str(lp.config_path), robot_id=lp.keys.robot, log_dir=lp.out / "logs")
         await asyncio.to_thread(self.up.start)
-        await asyncio.to_thread(self.up.wait_ready, 60.0)
+        await asyncio.to_thread(self.up.wait_ready, 60.0, cancel=lp.stop)
         self.bus = ZenohBus(self.up.client_settings())
         self.tap = Tap(self.bus, lp.keys)
         roles: set[str] = set()
@@ -223,14 +225,17 @@ class ZenohPipeline:
             self.tap.changed.set()
 
         self.bus.watch_liveliness(ready_key(lp.keys.robot), on_token)
-        await self._until(lambda: [r for r in ROLES if r not in roles], "truth links")
+        await self._until(lambda: [r for r in ROLES if r not in roles], "truth links", lp.stop)
         await asyncio.sleep(0.2)  # the driver's own subscriptions reach the router
         self.truth = TruthPublisher(self.bus.publisher(truth_key(lp.keys.robot), reliable=True))
 
-    async def _until(self, missing: Callable[[], list[str]], what: str) -> None:
-        """Wait until ``missing()`` is empty; fail at once when a service died."""
+    async def _until(self, missing: Callable[[], list[str]], what: str, cancel=None) -> None:
+        """Wait until ``missing()`` is empty; fail at once when a service died (and with
+        ``StartCancelled`` once the ``cancel`` event is set: Ctrl-C during start)."""
         deadline = time.monotonic() + self.timeout_s
         while left := missing():
+            if cancel is not None and cancel.is_set():
+                raise StartCancelled(f"{what}: start cancelled")
             dead = self.up.check() if self.up else []
             if dead or time.monotonic() > deadline:
                 logs = self.loop.out / "logs"
@@ -243,7 +248,11 @@ class ZenohPipeline:
         await self._until(lambda: self.tap.owes(due), "pipeline step")
 
     async def counters(self, clock: float) -> dict[str, int]:
-        """The patch service's counters from a heartbeat sent after its last observation set."""
+        """The patch service's counters from a heartbeat sent after its last observation set
+        (none when no patch set came back at all: a trial interrupted at its start)."""
+        if not math.isfinite(clock):
+            beat = self.tap.beats.get("patches")
+            return dict(beat.counters) if beat is not None else {}
 
         def missing() -> list[str]:
             beat = self.tap.beats.get("patches")
