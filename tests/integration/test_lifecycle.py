@@ -141,11 +141,13 @@ def test_a_service_dying_at_start_aborts_up_with_its_error_line(tmp_path):
         if proc.poll() is None:
             proc.kill()
     text = drain(lines, seen)
-    assert "error: service fusion exited with code 1 at start: " in text
-    assert "cannot read map YAML" in text  # the service's own last error line
+    missing = str(tmp_path / "missing" / "map.yaml")
+    error = next(ln for ln in text.splitlines() if ln.startswith("error: service fusion"))
+    assert error.startswith("error: service fusion exited with code 1 at start: ")
+    assert missing in error  # the service's own last error line names the missing map
     assert "Traceback" not in text
     assert log_dir.is_relative_to(tmp_path / "state" / "navpatch" / "logs")
-    assert "cannot read map YAML" in (log_dir / "fusion.log").read_text()
+    assert missing in (log_dir / "fusion.log").read_text()
     assert wait_gone(pids.values(), 5.0) == []  # geometry was stopped too
     print(f"up exited {took:.1f} s after it started")
 
