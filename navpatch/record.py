@@ -141,9 +141,9 @@ class McapRecorder:
         self.close()
 
 
-async def open_bus(zenoh_settings, wait_s: float = 0.0):
+async def open_bus(zenoh_settings, wait_s: float = 0.0, stop: asyncio.Event | None = None):
     """A Zenoh bus, retrying for up to ``wait_s`` while no router answers yet (so ``record`` can
-    start before the ``replay`` or ``up`` it records)."""
+    start before the ``replay`` or ``up`` it records); ``stop`` set ends the wait at once."""
     from navpatch.shared.zenoh_bus import ZenohBus
 
     deadline = time.monotonic() + wait_s
@@ -151,7 +151,7 @@ async def open_bus(zenoh_settings, wait_s: float = 0.0):
         try:
             return ZenohBus(zenoh_settings)
         except Exception:  # zenoh.ZError: nothing listens at the endpoint (yet)
-            if time.monotonic() >= deadline:
+            if time.monotonic() >= deadline or (stop is not None and stop.is_set()):
                 raise
             await asyncio.sleep(0.25)
 
@@ -168,7 +168,7 @@ async def record_over_zenoh(
     ``duration_s`` (wall clock) has passed; the MCAP file is complete when this returns.
     ``wait_s``: how long to wait for the router; ``wall_clock_base``: see the module doc."""
     stop = stop or asyncio.Event()
-    bus = await open_bus(settings.zenoh, wait_s)
+    bus = await open_bus(settings.zenoh, wait_s, stop)
     frame_id = settings.bridge.output_frame_id
     recorder = McapRecorder(path, Keys(settings.robot_id), frame_id, wall_clock_base)
     try:
