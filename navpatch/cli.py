@@ -249,6 +249,8 @@ def replay(
                 port=port,
                 progress=True,
             )
+        except UserError:  # the --config file's mistake: its own line, status 1
+            raise
         except ValueError as exc:
             raise typer.BadParameter(str(exc)) from exc
     else:

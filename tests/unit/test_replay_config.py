@@ -37,3 +37,20 @@ def test_invalid_config_file_is_refused_before_output(tmp_path):
     with pytest.raises(ValueError):
         prepare(tmp_path / "out", base=bad)
     assert not (tmp_path / "out").exists()
+
+
+def test_cli_refuses_an_invalid_config_in_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("patches:\n  lifetime_sec: 3\n")
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "navpatch.cli", "replay", "--synthetic", "--config", str(bad)]
+    done = subprocess.run([*cmd, "--out", str(out)], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 1
+    assert (
+        done.stderr.strip()
+        == f"error: {bad}:patches.lifetime_sec: unknown key (did you mean lifetime_s?)"
+    )
+    assert not out.exists()
