@@ -5,7 +5,7 @@ VENV   ?= .venv
 BIN     = $(VENV)/bin
 OUT    ?= out
 
-.PHONY: demo demo-synthetic test lint format bench calibrate ablation clean venv
+.PHONY: demo demo-synthetic test lint format bench calibrate ablation config-doc clean venv
 
 # Each target installs the extras it needs, no more: the demo the simulator (`sim`), the tests
 # everything they import (`dev`, `sim`, `grounding`: torch and transformers, about 1.8 GB).
@@ -63,6 +63,10 @@ calibrate: $(VENV)/.installed-sim
 
 ablation: $(VENV)/.installed-sim
 	$(BIN)/navpatch bench ablation --trials 10 --out $(OUT)/ablation
+
+# docs/configuration.md from the settings models (a test fails when it is not regenerated)
+config-doc: $(VENV)/.installed-base
+	$(BIN)/navpatch config-doc --out docs/configuration.md
 
 clean:
 	rm -rf $(OUT) .pytest_cache

@@ -356,6 +356,16 @@ def show_config(config: ConfigOpt = None) -> None:
     sys.stdout.write(effective_config(load_settings(config)) + "\n")
 
 
+@app.command("config-doc")
+def config_doc(
+    out: Annotated[Path | None, typer.Option(help="file to write (default: stdout)")] = None,
+) -> None:
+    """Write the configuration reference (docs/configuration.md) from the settings models."""
+    from navpatch.config_doc import write
+
+    write(out)
+
+
 from navpatch import cli_bench, cli_sim  # noqa: E402 - more commands, on the apps above
 
 cli_bench.register(bench_app, console)
