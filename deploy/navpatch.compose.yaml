@@ -1,8 +1,8 @@
 # The services' configuration inside the containers of docker-compose.yml (mounted at
 # /etc/navpatch/navpatch.yaml; choose another with NAVPATCH_CONFIG_FILE). The Zenoh endpoint,
 # user and password file of each service come from the compose file's environment; no secret
-# is written here: the VLM's API key is the Docker secret vlm_api_key (from $DASHSCOPE_API_KEY
-# on the host), read from its file at start.
+# is written here: the VLM's API key is the Docker secret vlm_api_key (the file
+# deploy/secrets/vlm_api_key.txt that make_secrets.sh writes), read from its file at start.
 robot_id: robot0
 
 service:
@@ -25,5 +25,6 @@ patches:
   strategy: navpatch            # snapshot_path comes from the compose file (its volume)
 
 fusion:
-  map_yaml: /data/map.yaml      # a Nav2 map_server map (YAML + PGM) in NAVPATCH_DATA
+  map_yaml: /data/static_map.yaml  # a Nav2 map_server map (YAML + PGM) in NAVPATCH_DATA
+                                   # (default deploy/example: the synthetic scenario's map)
   patch_heartbeat_timeout_s: 2.0

@@ -1,9 +1,11 @@
 # syntax=docker/dockerfile:1
 # the fusion service (static map, LiDAR obstacle layer, patch overlay).
-# Slim: python:3.11-slim and the core dependencies only (no torch, no simulator). Build from the
-# repository root:  docker build -f deploy/docker/fusion.Dockerfile -t navpatch/fusion .
-# Only the package sources are copied in (no deploy/secrets, no deploy/certs, no .env): no secret
-# can end up in a layer.
+# python:3.11-slim and the core dependencies only (no torch, no simulator). Build from the
+# repository root (the compose file does):
+#   docker build -f deploy/docker/fusion.Dockerfile -t navpatch/fusion .
+# .dockerignore keeps the build context to the package sources: no secret, certificate, key or
+# .env can reach a layer. The build stage installs into a virtual environment that is copied
+# whole into the final stage: no wheel, pip cache or source tree stays in its layers.
 FROM python:3.11-slim AS build
 WORKDIR /src
 COPY pyproject.toml README.md ./
@@ -11,13 +13,14 @@ COPY navpatch navpatch
 COPY shared shared
 COPY services services
 COPY sim sim
-RUN pip wheel --no-cache-dir --wheel-dir /wheels .
+RUN python -m venv /opt/venv && /opt/venv/bin/pip install --no-cache-dir . \
+ && find /opt/venv -name __pycache__ -prune -exec rm -rf {} +
 
 FROM python:3.11-slim
-RUN useradd --create-home --uid 10001 navpatch
-COPY --from=build /wheels /wheels
-RUN pip install --no-cache-dir /wheels/*.whl && rm -rf /wheels
+RUN useradd --create-home --uid 10001 --user-group navpatch
+COPY --from=build /opt/venv /opt/venv
+COPY deploy/docker/healthcheck.py /opt/navpatch/healthcheck.py
+ENV PATH=/opt/venv/bin:$PATH PYTHONUNBUFFERED=1 PYTHONDONTWRITEBYTECODE=1
 USER navpatch
 WORKDIR /home/navpatch
-ENV PYTHONUNBUFFERED=1
 CMD ["python", "-m", "navpatch.services.fusion"]

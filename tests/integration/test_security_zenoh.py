@@ -1,7 +1,8 @@
 """Access control and authentication of the deployment's routers, on loopback (Python routers
 with the deploy/zenoh configurations): a client with no or wrong credentials cannot even open a
-session; an authenticated one can publish only its own keys; the edge link carries what vlm and
-grounding may publish, nothing else, and only with the deployment's certificates."""
+session; the edge link carries what vlm and grounding may publish, nothing else, and only with
+the deployment's certificates. Who may write which key, operation by operation, is
+tests/integration/test_acl_zenoh.py."""
 
 import json
 import time
@@ -69,30 +70,6 @@ def test_no_or_wrong_credentials_cannot_open_a_session(net):
         client(net, "vlm")  # a user of the edge dictionary, not of the robot's
     with pytest.raises(zenoh.ZError):
         client(net, None, router="edge")
-
-
-@pytest.mark.parametrize(
-    ("user", "key", "allowed"),
-    [
-        ("fusion", K.costmap, True),
-        ("geometry", K.costmap, False),
-        ("bridge", K.costmap, False),
-        ("sensors", K.costmap, False),
-        ("monitor", K.costmap, False),
-        ("bridge", K.occupancy_grid, True),
-        ("fusion", K.occupancy_grid, False),
-        ("patches", K.patch_set, True),
-        ("patches", K.patch_events, True),
-        ("geometry", K.patch_set, False),
-        ("fusion", K.patch_events, False),
-        ("ros", K.patch_set, False),
-        ("sensors", K.rgb, True),
-        ("fusion", K.rgb, False),
-    ],
-)
-def test_only_the_owner_publishes_a_key(net, user, key, allowed):
-    with client(net, user) as s:
-        assert delivered(net, s, key) is allowed
 
 
 def test_the_edge_link_carries_edge_outputs_only(net):
