@@ -82,7 +82,7 @@ class PatchConfig(BaseModel):
     strategy: str = Field(
         "navpatch",
         description="patch-update strategy: frame-wise, quality-only, temporal-only or navpatch "
-        "(paper's ablation)",
+        "(paper's ablation), or navpatch-plus (ours, beyond the paper: see plus)",
     )
     association_centroid_m: float = Field(
         0.50, gt=0, description="m; match when centroid distance <= this (ours)"
