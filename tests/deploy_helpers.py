@@ -13,6 +13,7 @@ import os
 import re
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import yaml
@@ -69,29 +70,85 @@ def router_for(compose: dict, profile: str, secrets_dir: Path, certs_dir: Path, 
     return router_config(template, local=local, listen=listen, connect=connect), template
 
 
+CONTAINER_UID = 10001  # the images' user (useradd --uid 10001 in deploy/docker/*.Dockerfile)
+
+
+def mount_secrets(compose: dict, name: str, secrets_dir: Path, run_secrets: Path) -> None:
+    """What compose gives service ``name`` at /run/secrets: each file secret it names, at its
+    target name, as the very host file (a hard link here: the same inode, so the same owner
+    and mode, which compose's bind mount keeps too, ignoring uid/gid/mode)."""
+    run_secrets.mkdir(parents=True, exist_ok=True)
+    for entry in compose["services"][name].get("secrets", []):
+        source = entry if isinstance(entry, str) else entry["source"]
+        target = entry if isinstance(entry, str) else entry.get("target", source)
+        os.link(secret_file(compose, source, secrets_dir), run_secrets / target)
+
+
 def service_process(
-    compose: dict, name: str, endpoints: dict[str, str], secrets_dir: Path, config_path: Path, log
+    compose: dict,
+    name: str,
+    endpoints: dict[str, str],
+    secrets_dir: Path,
+    config_path: Path,
+    log,
+    *,
+    root: Path | None = None,
+    uid: int | None = None,
 ):
     """Start compose service ``name`` as a plain process: its command and environment, with
     the router host names mapped to ``endpoints`` ({"zenoh-robot": "tcp/127.0.0.1:P"}), secret
-    files to ``secrets_dir`` and the configuration file to ``config_path``."""
+    files to ``secrets_dir`` and the configuration file to ``config_path``.
+
+    With ``root`` (a folder standing for the container's filesystem), the service's secrets are
+    mounted under ``root/run/secrets/`` (``mount_secrets``) and its snapshot path under
+    ``root/state/``; with ``uid`` the process runs as that user (``setpriv``, needs root)."""
     svc = compose["services"][name]
     env = {k: interpolate(str(v)) for k, v in svc["environment"].items()}
     connect = json.loads(env["NAVPATCH_ZENOH__CONNECT"])
     env["NAVPATCH_ZENOH__CONNECT"] = json.dumps([_local(e, endpoints) for e in connect])
+    if root is not None:
+        mount_secrets(compose, name, secrets_dir, root / name / "run" / "secrets")
     for key, value in list(env.items()):
         if value.startswith("/run/secrets/"):
-            env[key] = str(secret_file(compose, value.split("/")[-1], secrets_dir))
+            if root is None:
+                env[key] = str(secret_file(compose, value.split("/")[-1], secrets_dir))
+            else:
+                env[key] = str(root / name / value.lstrip("/"))
     env["NAVPATCH_CONFIG"] = str(config_path)
-    env.pop("NAVPATCH_PATCHES__SNAPSHOT_PATH", None)  # a container volume path
+    snapshot = env.pop("NAVPATCH_PATCHES__SNAPSHOT_PATH", None)  # a container volume path
+    if snapshot is not None and root is not None:
+        env["NAVPATCH_PATCHES__SNAPSHOT_PATH"] = str(root / snapshot.lstrip("/"))
     full = dict(os.environ)
     full.update(env)
     full["PATH"] = f"{Path(sys.executable).parent}{os.pathsep}{full.get('PATH', '')}"
     full["HOSTNAME"] = f"{name}-0"
     cmd = [sys.executable if c == "python" else c for c in svc["command"]]
     cmd = [c.replace("$$", "$") for c in cmd]  # compose's escape of a literal $
+    if uid is not None:
+        cmd = as_user(uid, cmd, root if root is not None else Path(tempfile.gettempdir()))
+        full["HOME"] = "/tmp"
     proc = subprocess.Popen(cmd, env=full, stdout=log, stderr=subprocess.STDOUT)
     return proc, env
+
+
+def as_user(uid: int, cmd: list[str], scratch: Path) -> list[str]:
+    """``cmd`` run as ``uid`` (setpriv, no capabilities left). When this interpreter lies
+    below a folder other users cannot enter (a pyenv under /root, 0700), the command first
+    gets a mount namespace of its own where that folder is an empty 0755 tmpfs holding only the
+    interpreter's tree (bind-mounted back): the image's python is readable by its user, and
+    nothing else changes, on this machine or for the other processes."""
+    switch = ["setpriv", f"--reuid={uid}", f"--regid={uid}", "--clear-groups", "--", *cmd]
+    prefix = Path(sys.base_prefix).resolve()
+    blocked = next((p for p in reversed(prefix.parents) if not p.stat().st_mode & 0o001), None)
+    if blocked is None:
+        return switch
+    stage = Path(tempfile.mkdtemp(prefix="python-", dir=scratch))
+    script = (
+        'set -e; mount --bind "$1" "$2"; mount -t tmpfs -o mode=0755 tmpfs "$3"; '
+        'mkdir -p "$4"; mount --bind "$2" "$4"; shift 4; exec "$@"'
+    )
+    return ["unshare", "--mount", "--propagation", "private", "sh", "-c", script, "sh",
+            str(prefix), str(stage), str(blocked), str(prefix), *switch]  # fmt: skip
 
 
 def interpolate(value: str, environ: dict[str, str] | None = None) -> str:

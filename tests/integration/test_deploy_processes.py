@@ -8,17 +8,22 @@ configuration, as two commands that find each other over the TLS link.
 """
 
 import asyncio
+import json
 import os
 import queue
 import re
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import pytest
 import zenoh
 from deploy_helpers import (
+    CONTAINER_UID,
     DEPLOY,
     ROUTERS,
     load_compose,
@@ -32,6 +37,7 @@ from testkit import reader
 
 from navpatch.launcher import free_port
 from navpatch.pipeline import Driver
+from navpatch.replay import prepare
 from navpatch.shared.keys import Keys
 from navpatch.shared.zenoh_bus import ZenohBus, ZenohSettings
 
@@ -58,9 +64,41 @@ def wait_tokens(session: zenoh.Session, want: set[str], timeout_s: float, procs=
     return seen
 
 
-def test_compose_services_run_as_plain_processes(material, synthetic, tmp_path):
+@pytest.fixture
+def container_root():
+    """A folder standing for the containers' filesystem, readable by the images' uid 10001 (the
+    pytest folders are root's, 0700): ``state/`` as the patches image makes it (0755, owned by
+    10001), and the services' /run/secrets under ``<service>/run/secrets``. None when this
+    process cannot switch users (not root, or no setpriv): then the services run as we do."""
+    if os.geteuid() != 0 or shutil.which("setpriv") is None:
+        yield None
+        return
+    root = Path(tempfile.mkdtemp(prefix="navpatch-container-", dir="/tmp"))
+    try:
+        root.chmod(0o755)
+        (root / "state").mkdir(mode=0o755)
+        os.chown(root / "state", CONTAINER_UID, CONTAINER_UID)
+        yield root
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+
+
+def as_container_user(cmd: list[str]) -> subprocess.CompletedProcess:
+    setpriv = ["setpriv", f"--reuid={CONTAINER_UID}", f"--regid={CONTAINER_UID}", "--clear-groups"]
+    return subprocess.run([*setpriv, "--", *cmd], capture_output=True, timeout=30)
+
+
+def test_compose_services_run_as_plain_processes(material, synthetic, tmp_path, container_root):
+    """Every compose service as a plain process; as uid 10001 where we can switch users, with
+    the secret files exactly as make_secrets.sh leaves them (seen through a bind mount)."""
     secrets, certs = material
     _, settings, config_path, frames = synthetic
+    root, uid = container_root, (None if container_root is None else CONTAINER_UID)
+    if root is not None:  # the same configuration, where uid 10001 can read it
+        config_path = prepare(root / "synthetic")[2]
+        subprocess.run(["chmod", "-R", "a+rX", str(root / "synthetic")], check=True)
+        # the host folder keeps other users out; the mounted file itself is readable
+        assert as_container_user(["cat", str(secrets / "fusion.password")]).returncode != 0
     compose = load_compose()
     robot_tcp, robot_tls, edge_tcp = free_port(), free_port(), free_port()
     robot_cfg, _ = router_for(
@@ -81,11 +119,19 @@ def test_compose_services_run_as_plain_processes(material, synthetic, tmp_path):
             for name in navpatch_services(compose):
                 log = open(tmp_path / f"{name}.log", "wb")  # noqa: SIM115 - closed below
                 procs[name] = (*service_process(
-                    compose, name, endpoints, secrets, config_path, log
+                    compose, name, endpoints, secrets, config_path, log, root=root, uid=uid
                 ), log)  # fmt: skip
             live = [p[0] for p in procs.values()]
             seen = wait_tokens(robot, set(navpatch_services(compose)), 90, live)
             assert seen >= set(navpatch_services(compose)), seen
+            # the images' healthcheck, with a service's own environment, sees its token
+            for name in ("fusion", "grounding"):
+                check = subprocess.run(
+                    [sys.executable, str(DEPLOY / "docker" / "healthcheck.py")],
+                    env=dict(os.environ, **procs[name][1], HOSTNAME=f"{name}-0"),
+                    capture_output=True, text=True, timeout=30,
+                )  # fmt: skip
+                assert check.returncode == 0, check.stderr
             rec = asyncio.run(drive(robot_tcp, secrets, settings, frames[:25]))
             assert [p for p in procs.values() if p[0].poll() is not None] == []
         finally:
@@ -105,6 +151,9 @@ def test_compose_services_run_as_plain_processes(material, synthetic, tmp_path):
         text = (tmp_path / f"{name}.log").read_text()
         assert f"{name}[" in text and "up on" in text  # it started with the compose settings
         assert not any(pw in text for pw in passwords), name  # no secret in any log line
+    if root is not None:  # the patch service wrote its snapshot on the volume, as uid 10001
+        snapshot = root / "state" / "patches.json"
+        assert snapshot.stat().st_uid == CONTAINER_UID and json.loads(snapshot.read_text())
 
 
 async def drive(port, secrets, settings, frames):
