@@ -1,9 +1,9 @@
-"""The README's recording recipe, run as written: ``navpatch record`` and ``navpatch replay
+"""The recording recipe of docs/usage.md, run as written: ``navpatch record`` and ``navpatch replay
 --synthetic`` as two processes over Zenoh on loopback, the MCAP read back with the ``mcap``
 library (records, channels, metadata) and one costmap decoded with rosbags' CDR deserializer.
 
-The recipe is taken from the README (the shell block after ``<!-- record-recipe -->``), so the
-README cannot drift from what this test runs; only its port is swapped for a free one.
+The recipe is taken from docs/usage.md (the shell block after ``<!-- record-recipe -->``), so
+the page cannot drift from what this test runs; only its port is swapped for a free one.
 """
 
 from __future__ import annotations
@@ -23,14 +23,14 @@ from navpatch.launcher import free_port
 from navpatch.ros.types import typestore
 
 pytestmark = pytest.mark.integration
-README = Path(__file__).resolve().parents[2] / "README.md"
+README = Path(__file__).resolve().parents[2] / "docs" / "usage.md"
 RECIPE_PORT = "7450"
 
 
 def recipe() -> str:
     text = README.read_text(encoding="utf-8")
     match = re.search(r"<!-- record-recipe -->\s*```(?:sh|bash)?\n(.*?)```", text, re.S)
-    assert match, "README: no shell block after <!-- record-recipe -->"
+    assert match, "docs/usage.md: no shell block after <!-- record-recipe -->"
     return match.group(1)
 
 
