@@ -256,7 +256,7 @@ def replay(
     else:
         transport = transport or "inproc"
         overrides = {"patches": {"strategy": strategy}} if strategy else None
-        from navpatch.ros.bag import bag_info
+        from navpatch.services.bridge.ros.bag import bag_info
 
         try:  # a bag that does not read is refused before --out is made
             bag_info(bag)

@@ -30,12 +30,12 @@ from collections import Counter
 from datetime import UTC, datetime
 from pathlib import Path
 
-from navpatch.ros import markers
-from navpatch.ros.bag import BagWriter
-from navpatch.ros.grids import occupancy_grid
-from navpatch.ros.rmw import MAP_QOS, Qos
-from navpatch.ros.types import serialize
 from navpatch.services.bridge.convert import cost_to_occupancy
+from navpatch.services.bridge.ros import markers
+from navpatch.services.bridge.ros.bag import BagWriter
+from navpatch.services.bridge.ros.grids import occupancy_grid
+from navpatch.services.bridge.ros.rmw import MAP_QOS, Qos
+from navpatch.services.bridge.ros.types import serialize
 from navpatch.shared.bus import Bus
 from navpatch.shared.codec import MessageError, decode
 from navpatch.shared.keys import Keys

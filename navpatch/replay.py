@@ -173,8 +173,8 @@ class _BagFeed:
     """Publishes a bag's converted messages on the pipeline's sensor keys, in bag order."""
 
     def __init__(self, bag: Path, settings: NavPatchSettings, realtime: bool, rate: float, bar):
-        from navpatch.ros.bag import bag_info
-        from navpatch.ros.ingest import ROLES, IngestCore, input_routes
+        from navpatch.services.bridge.ros.bag import bag_info
+        from navpatch.services.bridge.ros.ingest import ROLES, IngestCore, input_routes
 
         if rate <= 0:
             raise ValueError("rate must be positive")
@@ -245,8 +245,8 @@ class _BagFeed:
         from rich.progress import Progress
 
         from navpatch.pipeline import Driver
-        from navpatch.ros.bag import read_bag
-        from navpatch.ros.ingest import IngestError
+        from navpatch.services.bridge.ros.bag import read_bag
+        from navpatch.services.bridge.ros.ingest import IngestError
         from navpatch.shared.bus import InprocBus
         from navpatch.shared.codec import encode
         from navpatch.shared.keys import Keys

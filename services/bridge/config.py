@@ -2,7 +2,7 @@
 
 ``ros`` says how the corrected costmap reaches Nav2 (topics, key format, update policy, the
 optional keepout mask) and, under ``ros.ingest``, which robot sensor topics come in. Topic names
-are absolute ROS names; both key formats map them onto Zenoh keys (``navpatch.ros.rmw``).
+are absolute ROS names; both key formats map them onto Zenoh keys (``ros.rmw``).
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Out, for every corrected ``Costmap``:
 
 * the navpatch ``OccupancyGrid`` on ``bridge/costmap`` (Nav2's cost-to-occupancy values);
-* with ``ros.enabled``, ROS 2 CDR for Nav2 (``navpatch.ros.grids``): a full
+* with ``ros.enabled``, ROS 2 CDR for Nav2 (``navpatch.services.bridge.ros.grids``): a full
   ``nav_msgs/OccupancyGrid`` or a ``map_msgs/OccupancyGridUpdate`` window as ``GridStream``
   decides (the cumulative window sent again while nothing changes, for Nav2's StaticLayer), and
   with ``ros.keepout`` the keepout mask of the active ADD/EXTEND patches (sent when
@@ -21,10 +21,10 @@ from typing import Any
 
 import numpy as np
 
-from navpatch.ros import grids
-from navpatch.ros.ingest import ROLES, IngestCore, IngestError, input_routes
-from navpatch.ros.rmw import MAP_QOS
-from navpatch.ros.types import serialize
+from navpatch.services.bridge.ros import grids
+from navpatch.services.bridge.ros.ingest import ROLES, IngestCore, IngestError, input_routes
+from navpatch.services.bridge.ros.rmw import MAP_QOS
+from navpatch.services.bridge.ros.types import serialize
 from navpatch.shared.bus import Bus
 from navpatch.shared.keys import Keys
 from navpatch.shared.messages import (

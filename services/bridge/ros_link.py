@@ -32,7 +32,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from navpatch.ros.rmw import NodeIdentity, Qos, TopicNames, attachment, gid
+from navpatch.services.bridge.ros.rmw import NodeIdentity, Qos, TopicNames, attachment, gid
 from navpatch.shared.bus import Bus, Inbox, Subscription
 
 from .config import RosConfig

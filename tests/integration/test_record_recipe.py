@@ -20,7 +20,7 @@ import pytest
 from mcap.reader import make_reader
 
 from navpatch.launcher import free_port
-from navpatch.ros.types import typestore
+from navpatch.services.bridge.ros.types import typestore
 
 pytestmark = pytest.mark.integration
 README = Path(__file__).resolve().parents[2] / "docs" / "usage.md"

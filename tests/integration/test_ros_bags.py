@@ -23,10 +23,10 @@ from navpatch.cli import app
 from navpatch.launcher import free_port
 from navpatch.record import McapRecorder
 from navpatch.replay import event_record, replay_bag
-from navpatch.ros.bag import write_sensor_bag
-from navpatch.ros.types import deserialize
 from navpatch.services.bridge.config import RosInputTopics
 from navpatch.services.bridge.convert import cost_to_occupancy
+from navpatch.services.bridge.ros.bag import write_sensor_bag
+from navpatch.services.bridge.ros.types import deserialize
 from navpatch.shared.bus import InprocBus
 from navpatch.shared.codec import decode
 from navpatch.shared.keys import Keys

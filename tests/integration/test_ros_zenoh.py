@@ -26,12 +26,12 @@ import zenoh
 import zenoh.ext
 
 from navpatch.launcher import Launcher, free_port
-from navpatch.ros import build
-from navpatch.ros.grids import apply_update, grid_from_msg
-from navpatch.ros.rmw import gid, parse_attachment, topic_key
-from navpatch.ros.types import deserialize, serialize, type_hash
 from navpatch.services.bridge.config import BridgeConfig, RosConfig
 from navpatch.services.bridge.node import BridgeNode
+from navpatch.services.bridge.ros import build
+from navpatch.services.bridge.ros.grids import apply_update, grid_from_msg
+from navpatch.services.bridge.ros.rmw import gid, parse_attachment, topic_key
+from navpatch.services.bridge.ros.types import deserialize, serialize, type_hash
 from navpatch.shared.codec import decode, encode
 from navpatch.shared.grid import GridSpec
 from navpatch.shared.keys import Keys
@@ -176,7 +176,7 @@ def test_rmw_zenoh_bridge_process_serves_late_joiners_tokens_and_ingest(tmp_path
 
 def _publish_sensors(ros: zenoh.Session, f) -> None:
     """The robot side, as rmw_zenoh publishes: CDR, attachment; /tf_static transient-local."""
-    from navpatch.ros.rmw import attachment
+    from navpatch.services.bridge.ros.rmw import attachment
 
     g = bytes(range(16))
 

@@ -8,12 +8,12 @@ import asyncio
 
 import numpy as np
 
-from navpatch.ros import build
-from navpatch.ros.grids import apply_update, grid_from_msg
-from navpatch.ros.rmw import topic_key
-from navpatch.ros.types import deserialize, serialize
 from navpatch.services.bridge.config import BridgeConfig, RosConfig, RosIngestConfig
 from navpatch.services.bridge.node import BridgeNode
+from navpatch.services.bridge.ros import build
+from navpatch.services.bridge.ros.grids import apply_update, grid_from_msg
+from navpatch.services.bridge.ros.rmw import topic_key
+from navpatch.services.bridge.ros.types import deserialize, serialize
 from navpatch.shared.bus import InprocBus
 from navpatch.shared.codec import decode, encode
 from navpatch.shared.grid import GridSpec, Region

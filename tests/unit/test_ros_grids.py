@@ -8,7 +8,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from navpatch.ros.grids import (
+from navpatch.services.bridge.convert import cost_to_occupancy
+from navpatch.services.bridge.ros.grids import (
     GridStream,
     apply_update,
     changed_window,
@@ -18,8 +19,7 @@ from navpatch.ros.grids import (
     keepout_mask,
     occupancy_grid,
 )
-from navpatch.ros.types import deserialize, serialize
-from navpatch.services.bridge.convert import cost_to_occupancy
+from navpatch.services.bridge.ros.types import deserialize, serialize
 from navpatch.shared.grid import GridSpec, Region
 from navpatch.shared.messages import Patch, PatchSet, RegionMsg
 

@@ -9,19 +9,19 @@ import cv2
 import numpy as np
 import pytest
 
-from navpatch.ros import build
-from navpatch.ros.ingest import ROLES, IngestCore, IngestError, input_routes
-from navpatch.ros.sensors import (
+from navpatch.services.bridge.config import RosIngestConfig, RosInputTopics
+from navpatch.services.bridge.ros import build
+from navpatch.services.bridge.ros.ingest import ROLES, IngestCore, IngestError, input_routes
+from navpatch.services.bridge.ros.sensors import (
     SensorError,
     cloud_points,
     color_image,
     compressed_color_image,
     depth_image,
 )
-from navpatch.ros.tf import TfBuffer, TransformMissing
-from navpatch.ros.types import build as make
-from navpatch.ros.types import header, serialize
-from navpatch.services.bridge.config import RosIngestConfig, RosInputTopics
+from navpatch.services.bridge.ros.tf import TfBuffer, TransformMissing
+from navpatch.services.bridge.ros.types import build as make
+from navpatch.services.bridge.ros.types import header, serialize
 from navpatch.shared.messages import LidarScan, Pose, RgbImage
 from navpatch.shared.schemas import Transform
 

@@ -21,7 +21,7 @@ import pytest
 import xxhash
 import zenoh.ext
 
-from navpatch.ros.rmw import (
+from navpatch.services.bridge.ros.rmw import (
     MAP_QOS,
     SENSOR_QOS,
     TF_QOS,

@@ -16,9 +16,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from navpatch.ros.grids import GridStream, grid_update, occupancy_grid
-from navpatch.ros.types import deserialize, serialize
 from navpatch.services.bridge.convert import cost_to_occupancy
+from navpatch.services.bridge.ros.grids import GridStream, grid_update, occupancy_grid
+from navpatch.services.bridge.ros.types import deserialize, serialize
 from navpatch.shared.grid import GridSpec
 
 NO_INFORMATION, LETHAL, INSCRIBED, FREE = 255, 254, 253, 0

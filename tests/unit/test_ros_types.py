@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from navpatch.ros import build, grids, markers
-from navpatch.ros.types import (
+from navpatch.services.bridge.ros import build, grids, markers
+from navpatch.services.bridge.ros.types import (
     EXTRA_TYPES,
     CdrError,
     deserialize,
@@ -18,7 +18,7 @@ from navpatch.ros.types import (
     serialize,
     to_time,
 )
-from navpatch.ros.types import build as make
+from navpatch.services.bridge.ros.types import build as make
 from navpatch.shared.grid import GridSpec, Region
 from navpatch.shared.messages import (
     DepthImage,
@@ -68,7 +68,7 @@ def reference():
 
 @pytest.mark.parametrize("typename", sorted(ROSIDL_HASHES))
 def test_type_hashes_equal_rosidl(typename, reference):
-    from navpatch.ros.types import type_hash
+    from navpatch.services.bridge.ros.types import type_hash
 
     assert type_hash(typename) == ROSIDL_HASHES[typename]
     assert reference.hash_rihs01(typename) == ROSIDL_HASHES[typename]
