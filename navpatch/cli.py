@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import signal
 import sys
 import threading
@@ -58,17 +57,6 @@ def root(
 ) -> None:
     """Options before the command: ``navpatch --debug replay ...``, ``navpatch --version``."""
     global_options(debug)  # --debug: tracebacks instead of one-line errors
-
-
-def run_service_from_argv(name: str, argv: list[str] | None = None) -> None:
-    """Entry of ``python -m navpatch.services.<name>``."""
-    from navpatch.runtime import main
-
-    parser = argparse.ArgumentParser(prog=f"python -m navpatch.services.{name}")
-    parser.add_argument("--config", "-c", default=None, help="YAML configuration file")
-    parser.add_argument("--worker", default="0", help="worker id (several workers of a service)")
-    args = parser.parse_args(argv)
-    main(name, args.config, args.worker)
 
 
 @app.command()

@@ -1,6 +1,8 @@
 """Running one service as its own process: settings, logging, uvloop, Zenoh, clean shutdown.
 
-``python -m navpatch.services.<name>`` and ``navpatch run <name>`` both end here. The effective
+``python -m navpatch.services.<name>`` (``main_from_argv``) and ``navpatch run <name>`` both end
+here: a service starts from the runtime, never from the CLI (typer, rich, the simulator's
+commands). The effective
 configuration is logged at start; SIGINT and SIGTERM stop the node, and the Zenoh session is
 closed on every exit path (an unclosed session hangs the interpreter). The lifecycle rules of
 ``navpatch.lifecycle`` apply here: a launched service dies with its launcher, a service whose
@@ -10,6 +12,7 @@ live refuses to start (one line on stderr, status 1).
 
 from __future__ import annotations
 
+import argparse
 import asyncio
 import contextlib
 import logging
@@ -96,3 +99,12 @@ def main(name: str, config: str | None = None, worker: str = "0") -> None:
         sys.exit(1)
     if code:
         sys.exit(code)
+
+
+def main_from_argv(name: str, argv: list[str] | None = None) -> None:
+    """Entry of ``python -m navpatch.services.<name>`` (``--config FILE``, ``--worker ID``)."""
+    parser = argparse.ArgumentParser(prog=f"python -m navpatch.services.{name}")
+    parser.add_argument("--config", "-c", default=None, help="YAML configuration file")
+    parser.add_argument("--worker", default="0", help="worker id (several workers of a service)")
+    args = parser.parse_args(argv)
+    main(name, args.config, args.worker)

@@ -196,8 +196,8 @@ class SimLauncher(Launcher):
         env = {**os.environ, **self.extra_env, "NAVPATCH_ROBOT_ID": self.robot_id}
         env |= {"NAVPATCH_ZENOH__MODE": "client"}
         env["NAVPATCH_ZENOH__CONNECT"] = json.dumps([self.endpoint])
-        entry = "import navpatch.sim.perception; import navpatch.cli as c; "
-        entry += f"c.run_service_from_argv({name!r})"
+        entry = "import navpatch.sim.perception; import navpatch.runtime as r; "
+        entry += f"r.main_from_argv({name!r})"
         cmd = [sys.executable, "-c", entry, "--worker", worker, "--config", str(self.config_path)]
         self.popen(name, worker, cmd, env)  # bound to this launcher like the stock services
 

@@ -1,5 +1,5 @@
 """Run the bridge service as its own process (``--config FILE``, ``--worker ID``)."""
 
-from navpatch.cli import run_service_from_argv
+from navpatch.runtime import main_from_argv
 
-run_service_from_argv("bridge")
+main_from_argv("bridge")

@@ -1,5 +1,5 @@
 """Run the grounding service as its own process (``--config FILE``, ``--worker ID``)."""
 
-from navpatch.cli import run_service_from_argv
+from navpatch.runtime import main_from_argv
 
-run_service_from_argv("grounding")
+main_from_argv("grounding")
