@@ -14,18 +14,11 @@ from navpatch.shared.service import Service
 SERVICES = ("vlm", "grounding", "geometry", "patches", "fusion", "bridge")
 
 
-def _register_sim_backends(name: str) -> None:
-    """The simulator's perception backends live in ``navpatch.sim``; load them on demand."""
-    if name == "sim":
-        import navpatch.sim.perception  # noqa: F401 - registers the "sim" backends
-
-
 def build_vlm_backend(settings: NavPatchSettings):
     from navpatch.services.vlm import scripted  # noqa: F401 - registers the scripted backend
     from navpatch.services.vlm.backend import VLM_BACKENDS
 
     cfg = settings.vlm
-    _register_sim_backends(cfg.backend)
     if cfg.backend == "openai":
         from navpatch.services.vlm import openai_backend  # noqa: F401 - registers "openai"
     if cfg.backend not in VLM_BACKENDS:
@@ -47,7 +40,6 @@ def build_grounding_backend(settings: NavPatchSettings):
     from navpatch.services.grounding.backend import GROUNDING_BACKENDS
 
     cfg = settings.grounding
-    _register_sim_backends(cfg.backend)
     if cfg.backend not in GROUNDING_BACKENDS:
         raise ValueError(
             f"unknown grounding backend {cfg.backend!r}; known: {sorted(GROUNDING_BACKENDS)}"
