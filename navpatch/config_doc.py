@@ -26,19 +26,28 @@ from pydantic.fields import FieldInfo
 from pydantic_core import PydanticUndefined, to_jsonable_python
 
 from navpatch import settings as settings_module
-from navpatch.services.grounding.gdino_sam2_config import GdinoSam2Options
 from navpatch.services.patches.config import STRATEGY_NAMES
-from navpatch.services.vlm.openai_backend import OpenAiVlmOptions
 from navpatch.settings import NavPatchSettings
+from navpatch.shared.backends import FreeOptions, known_backends, options_model
 
 ENV_PREFIX = "NAVPATCH_"
 EXTRA_CHOICES: dict[str, tuple[str, ...]] = {"patches.strategy": STRATEGY_NAMES}
 """Choices a validator checks rather than the type (a ``str`` field checked against a list)."""
-BACKEND_OPTIONS: tuple[tuple[str, str, type[BaseModel]], ...] = (
-    ("vlm", "openai", OpenAiVlmOptions),
-    ("grounding", "gdino_sam2", GdinoSam2Options),
-)
-"""(section, backend name, option model): the backends whose ``backend_options`` have a model."""
+BACKEND_SECTIONS = ("vlm", "grounding")
+"""The sections whose ``backend`` picks a registered backend (``shared.backends``' kinds)."""
+
+
+def backend_options() -> list[tuple[str, str, type[BaseModel]]]:
+    """(section, backend name, options model) of every registered backend with a model."""
+    found = []
+    for section in BACKEND_SECTIONS:
+        for name in known_backends(section):
+            model = options_model(section, name)
+            if model is not FreeOptions:
+                found.append((section, name, model))
+    return found
+
+
 _BOUNDS = ((at.Gt, "gt", ">"), (at.Ge, "ge", ">="), (at.Lt, "lt", "<"), (at.Le, "le", "<="))
 
 
@@ -133,12 +142,13 @@ def render(root: type[BaseModel] = NavPatchSettings) -> str:
     ]
     top, *rest = sections(root)
     out += _section("Top level", top)
-    options = {section: (name, model) for section, name, model in BACKEND_OPTIONS}
+    options: dict[str, list[tuple[str, type[BaseModel]]]] = {}
+    for section, name, model in backend_options():
+        options.setdefault(section, []).append((name, model))
     for sec in rest:
         head = sec.key.split(".")[0]
         out += _section(f"`{sec.key}`", sec, level=2 if sec.key == head else 3)
-        if sec.key in options:
-            name, model = options[sec.key]
+        for name, model in options.get(sec.key, []):
             for sub in sections(model, f"{head}.backend_options"):
                 title = f"`{sub.key}` (backend `{name}`, `{model.__name__}`)"
                 out += _section(title, sub, level=3)
@@ -172,10 +182,10 @@ def _intro() -> list[str]:
         "  `NAVPATCH_ZENOH__CONNECT='[\"tcp/10.0.0.2:7447\"]'`.",
         "- A command's own options (`--strategy`, `--perception`, `--model-dir`) win over all",
         "  three.",
-        "- A backend's options go under `<section>.backend_options`; they are checked when the",
-        "  backend is built, and for `backend: openai` and `backend: gdino_sam2` by `navpatch up`",
-        "  before anything starts. Backends without an option model below (`scripted`) take",
-        "  their keyword arguments as given.",
+        "- A backend's options go under `<section>.backend_options`; they are checked by the",
+        "  backend's model below when the configuration loads (an unknown backend or option is an",
+        "  error at start) and the effective configuration holds every option with its default.",
+        "  `navpatch up` also checks that a real backend's model folder or API key is there.",
         "- Besides the per-field rules below, a section may check fields against each other",
         "  (for example `patches.instance_timeout_s >= patches.evidence_window_s`).",
         "",

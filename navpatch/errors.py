@@ -98,6 +98,7 @@ def from_validation(
     elif (
         "input" in first
         and first["type"] not in ("missing",)
+        and "backend_options" not in first["loc"]  # a key pasted there must not be echoed
         and not isinstance(first["input"], dict | list)
     ):
         message += f", got {first['input']!r}"

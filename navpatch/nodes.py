@@ -15,15 +15,10 @@ SERVICES = ("vlm", "grounding", "geometry", "patches", "fusion", "bridge")
 
 
 def build_vlm_backend(settings: NavPatchSettings):
-    from navpatch.services.vlm import scripted  # noqa: F401 - registers the scripted backend
-    from navpatch.services.vlm.backend import VLM_BACKENDS
+    """The VLM backend the settings name, from its (already validated) options."""
+    from navpatch.shared.backends import build_backend
 
-    cfg = settings.vlm
-    if cfg.backend == "openai":
-        from navpatch.services.vlm import openai_backend  # noqa: F401 - registers "openai"
-    if cfg.backend not in VLM_BACKENDS:
-        raise ValueError(f"unknown VLM backend {cfg.backend!r}; known: {sorted(VLM_BACKENDS)}")
-    return VLM_BACKENDS[cfg.backend](**cfg.backend_options)
+    return build_backend("vlm", settings.vlm.backend, settings.vlm.backend_options)
 
 
 def vlm_config(settings: NavPatchSettings):
@@ -33,20 +28,11 @@ def vlm_config(settings: NavPatchSettings):
 
 
 def build_grounding_backend(settings: NavPatchSettings):
-    from navpatch.services.grounding import (  # noqa: F401 - register them; no torch import
-        gdino_sam2,
-        scripted,
-    )
-    from navpatch.services.grounding.backend import GROUNDING_BACKENDS
+    """The grounding backend the settings name; gdino_sam2 imports torch here, not before."""
+    from navpatch.shared.backends import build_backend
 
     cfg = settings.grounding
-    if cfg.backend not in GROUNDING_BACKENDS:
-        raise ValueError(
-            f"unknown grounding backend {cfg.backend!r}; known: {sorted(GROUNDING_BACKENDS)}"
-        )
-    factory = GROUNDING_BACKENDS[cfg.backend]
-    make = getattr(factory, "from_options", factory)
-    return make(**cfg.backend_options)
+    return build_backend("grounding", cfg.backend, cfg.backend_options)
 
 
 def static_blocked(settings: NavPatchSettings):

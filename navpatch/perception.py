@@ -39,6 +39,9 @@ def perception_overrides(mode: str | None, model_dir: Path | None = None) -> dic
     for section, backend in PERCEPTION.get(mode, {}).items():
         overrides[section] = {"backend": backend}
     if model_dir is not None:
+        backend = overrides.get("grounding", {}).get("backend", "gdino_sam2")
+        if backend != "gdino_sam2":  # its options would not take model_dir
+            raise ValueError(f"--model-dir is for grounding.backend gdino_sam2, not {backend}")
         options = {"model_dir": str(Path(model_dir).expanduser().resolve())}
         overrides.setdefault("grounding", {})["backend_options"] = options
     return overrides

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
 from navpatch.services.vlm.backend import VlmAnswer, VlmBackend, register_vlm_backend
 from navpatch.shared.messages import Proposal, RgbImage
@@ -73,6 +74,25 @@ def resolve_params(params: ErrorModels | str | Path | Mapping[str, Any] | None) 
     return load_error_models(overrides=params)
 
 
+class SimBackendOptions(BaseModel):
+    """``backend_options`` of ``backend: sim`` (VLM and grounding alike; give both the same)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    truth: str = Field(
+        description='the registered truth source\'s name, or "zenoh": read the truth link'
+    )
+    params: str | dict[str, Any] | None = Field(
+        None,
+        description="the error models: a YAML path, or dotted overrides of error_models.yaml "
+        "(null: the file as it is)",
+    )
+    seed: int = Field(0, description="the trial seed (each backend draws its own stream)")
+    link: dict[str, Any] | None = Field(
+        None, description='with truth "zenoh": keyword options of ZenohTruthSource'
+    )
+
+
 class _SimBackend:
     """What both simulated backends hold: truth source, parameters, generator, shared state."""
 
@@ -109,7 +129,7 @@ class _SimBackend:
             self._link = None
 
 
-@register_vlm_backend("sim")
+@register_vlm_backend("sim", SimBackendOptions)
 class SimVlmBackend(_SimBackend, VlmBackend):
     """The simulated VLM: ``truth`` a ``TruthSource``, a registered name or "zenoh" (with
     ``link`` options), ``params`` the error models (object, path, or dotted overrides of the

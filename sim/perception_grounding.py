@@ -25,11 +25,11 @@ from .error_formulas import (
     recall_probability,
 )
 from .error_models import backend_rng
-from .perception import _key, _SimBackend
+from .perception import SimBackendOptions, _key, _SimBackend
 from .truth import FrameTruth, ObjectTruth, PerceptionState
 
 
-@register_grounding_backend("sim")
+@register_grounding_backend("sim", SimBackendOptions)
 class SimGroundingBackend(_SimBackend, GroundingBackend):
     """The simulated GroundingDINO + SAM 2.1, arguments as for ``SimVlmBackend``; give both the
     same ``truth`` (or the same ``state``) so the staleness of a phrase can be measured."""

@@ -2,15 +2,23 @@
 
 A backend finds every active proposal's phrase in one RGB frame and returns one ``Detection`` per
 instance (box, full-image mask, score), each carrying its proposal's category and action. Backends
-are registered by name and picked in configuration (``GroundingConfig.backend``).
+are registered by name with the model of their options in ``shared.backends`` (kind "grounding")
+and picked in configuration (``GroundingConfig.backend``, ``GroundingConfig.backend_options``).
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
+from pydantic import BaseModel
+
+from navpatch.shared.backends import declare_backend_module, register_backend
 from navpatch.shared.messages import Detection, Proposal, RgbImage
+
+from .gdino_sam2_config import GdinoSam2Options
+
+KIND = "grounding"
 
 
 class GroundingBackend(ABC):
@@ -26,15 +34,14 @@ class GroundingBackend(ABC):
         """Release models or files the backend holds."""
 
 
-GROUNDING_BACKENDS: dict[str, Callable[..., GroundingBackend]] = {}
+def register_grounding_backend(name: str, options: type[BaseModel] | None = None):
+    """Class decorator: make a backend constructible by name from configuration, its
+    ``backend_options`` validated by ``options`` (``shared.backends.register_backend``)."""
+    return register_backend(KIND, name, options)
 
 
-def register_grounding_backend(name: str):
-    """Class decorator: make a backend constructible by name from configuration."""
-
-    def deco(cls):
-        GROUNDING_BACKENDS[name] = cls
-        cls.name = name
-        return cls
-
-    return deco
+# the built-in backends: gdino_sam2's options known without importing torch's side of it
+declare_backend_module(KIND, "scripted", "navpatch.services.grounding.scripted")
+register_backend(
+    KIND, "gdino_sam2", GdinoSam2Options, "navpatch.services.grounding.gdino_sam2:GdinoSam2Backend"
+)

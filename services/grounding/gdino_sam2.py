@@ -54,7 +54,7 @@ from .phrases import (
 )
 
 
-@register_grounding_backend("gdino_sam2")
+@register_grounding_backend("gdino_sam2", GdinoSam2Options)
 class GdinoSam2Backend(GroundingBackend):
     """GroundingDINO + SAM 2.1 through transformers, on cpu or cuda."""
 

@@ -18,6 +18,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
 
 from navpatch.shared.messages import Detection, Mask, Proposal, RgbImage
 
@@ -27,7 +28,25 @@ InstanceSource = Callable[[RgbImage], tuple[np.ndarray, dict[int, str]]]
 """Ground truth for an image: its instance id image (0: background) and id -> category."""
 
 
-@register_grounding_backend("scripted")
+class ScriptedGroundingOptions(BaseModel):
+    """``backend_options`` of ``backend: scripted`` (grounding): the synthetic scenario whose
+    ground truth is detected, and the detector's two numbers. The scenario fields are
+    ``SyntheticScenario``'s keyword arguments, with its defaults."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    synthetic_seed: int | None = Field(None, description="the scenario's seed (wins over seed)")
+    seed: int = Field(0, description="the scenario's seed when synthetic_seed is null")
+    min_pixels: int = Field(30, ge=1, description="an object's least visible pixels to be found")
+    score: float = Field(0.9, ge=0, le=1, description="every detection's score")
+    rate_hz: float = Field(6.0, gt=0, description="the scenario's frame rate")
+    lidar_rays: int = Field(4000, ge=1, description="the scenario's rays per scan")
+    duration_s: float = Field(31.0, gt=0, description="the scenario's duration")
+    lidar_noise_m: float = Field(0.01, ge=0, description="the scenario's LiDAR range noise sigma")
+    cache_size: int = Field(16, ge=1, description="frames the scenario keeps rendered")
+
+
+@register_grounding_backend("scripted", ScriptedGroundingOptions)
 class ScriptedGroundingBackend(GroundingBackend):
     """A perfect detector over a ground-truth instance source."""
 

@@ -3,16 +3,23 @@
 A backend answers one question: given the full RGB scene, which object categories need a map
 correction, and how. It returns raw ``Proposal`` objects; the threshold, one-per-category rule and
 safety policy are applied by ``VlmCore`` so every backend is held to the same rules. Backends are
-registered by name and picked in configuration (``VlmConfig.backend``).
+registered by name with the model of their options in ``shared.backends`` (kind "vlm") and
+picked in configuration (``VlmConfig.backend``, ``VlmConfig.backend_options``).
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable
 from dataclasses import dataclass
 
+from pydantic import BaseModel
+
+from navpatch.shared.backends import declare_backend_module, register_backend
 from navpatch.shared.messages import Proposal, RgbImage
+
+from .openai_options import OpenAiVlmOptions
+
+KIND = "vlm"
 
 
 @dataclass(frozen=True)
@@ -57,15 +64,14 @@ class VlmBackendError(RuntimeError):
         self.reason = reason
 
 
-VLM_BACKENDS: dict[str, Callable[..., VlmBackend]] = {}
+def register_vlm_backend(name: str, options: type[BaseModel] | None = None):
+    """Class decorator: make a backend constructible by name from configuration, its
+    ``backend_options`` validated by ``options`` (``shared.backends.register_backend``)."""
+    return register_backend(KIND, name, options)
 
 
-def register_vlm_backend(name: str):
-    """Class decorator: make a backend constructible by name from configuration."""
-
-    def deco(cls):
-        VLM_BACKENDS[name] = cls
-        cls.name = name
-        return cls
-
-    return deco
+# the built-in backends: options known without importing the implementation (openai's client)
+declare_backend_module(KIND, "scripted", "navpatch.services.vlm.scripted")
+register_backend(
+    KIND, "openai", OpenAiVlmOptions, "navpatch.services.vlm.openai_backend:OpenAiVlmBackend"
+)

@@ -4,7 +4,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
+
+from navpatch.shared.backends import ensure_backend_registered, validate_backend_options
+
+from . import backend as _backend  # declares the built-in backends before options are checked
 
 DEFAULT_REMOVABLE = ("curtain", "strip curtain", "tall grass", "bead curtain", "hanging cloth")
 
@@ -104,7 +108,10 @@ class VlmConfig(BaseModel):
 
     backend: str = Field("scripted", description="registered backend name")
     backend_options: dict[str, Any] = Field(
-        default_factory=dict, description="keyword arguments for the backend's constructor"
+        default_factory=dict,
+        validate_default=True,
+        description="the backend's options, checked by its model when the configuration loads "
+        "(then held with every default filled in)",
     )
     period_s: float = Field(5.0, gt=0, description="SPEC: one VLM request every 5 s (0.2 Hz)")
     confidence_threshold: float = Field(
@@ -139,6 +146,19 @@ class VlmConfig(BaseModel):
     view_trigger: ViewTriggerConfig = Field(
         default_factory=ViewTriggerConfig, description="ours: view-aware request schedule"
     )
+
+    @field_validator("backend")
+    @classmethod
+    def _known_backend(cls, value: str) -> str:
+        ensure_backend_registered(_backend.KIND, value)
+        return value
+
+    @field_validator("backend_options")
+    @classmethod
+    def _check_options(cls, value: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
+        if "backend" not in info.data:  # the name failed already
+            return value
+        return dict(validate_backend_options(_backend.KIND, info.data["backend"], value))
 
     def resolved(self, strategy: str) -> VlmConfig:
         """This configuration with ``view_trigger.enabled`` decided for patch ``strategy``."""

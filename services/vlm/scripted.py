@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from pydantic import Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from navpatch.shared.messages import Proposal, RgbImage
 from navpatch.shared.schemas import FiniteFloat, Model
@@ -68,7 +68,24 @@ def parse_script(data: Any, source: str = "<script>") -> list[ScriptedAnswer]:
     return answers
 
 
-@register_vlm_backend("scripted")
+class ScriptedVlmOptions(BaseModel):
+    """``backend_options`` of ``backend: scripted`` (VLM): where the answers come from."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    script_path: str | None = Field(None, description="YAML (or JSON) script of answers")
+    script: Any = Field(None, description="the script's content itself, instead of a file")
+    synthetic: dict[str, Any] | None = Field(
+        None,
+        description="without a script: keyword arguments of the synthetic scenario whose "
+        "answers are replayed (SyntheticScenario's defaults when null)",
+    )
+    default_latency_s: float = Field(
+        0.0, ge=0, description="latency of the empty answer given before the first scripted one"
+    )
+
+
+@register_vlm_backend("scripted", ScriptedVlmOptions)
 class ScriptedVlmBackend(VlmBackend):
     """Replays a scenario file's answers by sensor time.
 

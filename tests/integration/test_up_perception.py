@@ -49,13 +49,10 @@ def test_real_perception_is_environment_the_children_read(tmp_path, monkeypatch)
     for name, value in env.items():
         monkeypatch.setenv(name, value)
     s = load_settings(config)
-    assert (s.vlm.backend, s.vlm.backend_options) == ("openai", {"model": "qwen3-vl-plus"})
+    assert (s.vlm.backend, s.vlm.backend_options["model"]) == ("openai", "qwen3-vl-plus")
     assert s.grounding.backend == "gdino_sam2"
-    assert s.grounding.backend_options == {
-        "device": "cpu",
-        "box_threshold": 0.3,
-        "model_dir": str((tmp_path / "models").resolve()),
-    }
+    given = {"device": "cpu", "box_threshold": 0.3, "model_dir": (tmp_path / "models").resolve()}
+    assert {k: s.grounding.backend_options[k] for k in given} == given
     assert to_env(perception_overrides("scripted")) == {
         "NAVPATCH_VLM__BACKEND": "scripted",
         "NAVPATCH_GROUNDING__BACKEND": "scripted",

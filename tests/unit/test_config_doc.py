@@ -84,11 +84,12 @@ def test_the_listed_environment_variables_are_the_ones_settings_reads(monkeypatc
     e = entries()
     monkeypatch.setenv(e["patches.lifetime_s"].env, "7.5")
     monkeypatch.setenv(e["bridge.ros.ingest.topics.tf"].env, "/robot/tf")
+    monkeypatch.setenv("NAVPATCH_VLM__BACKEND", "openai")
     monkeypatch.setenv("NAVPATCH_VLM__BACKEND_OPTIONS__MODEL", "qwen3-vl-plus")
     s = load_settings()
     assert s.patches.lifetime_s == 7.5
     assert s.bridge.ros.ingest.topics.tf == "/robot/tf"
-    assert s.vlm.backend_options == {"model": "qwen3-vl-plus"}
+    assert s.vlm.backend_options["model"] == "qwen3-vl-plus"
     assert "`NAVPATCH_VLM__BACKEND_OPTIONS__MODEL`" in render()
 
 

@@ -366,8 +366,10 @@ def test_other_services_never_import_torch():
         "import sys\n"
         "from navpatch.nodes import build_node\n"
         "from navpatch.services.grounding import gdino_sam2\n"
-        "from navpatch.services.grounding.backend import GROUNDING_BACKENDS\n"
-        "assert 'gdino_sam2' in GROUNDING_BACKENDS\n"
+        "from navpatch.settings import load_settings\n"
+        "from navpatch.shared.backends import ensure_backend_registered\n"
+        "assert ensure_backend_registered('grounding', 'gdino_sam2').resolve()\n"
+        "load_settings(grounding={'backend': 'gdino_sam2'})\n"
         "print('torch' in sys.modules, 'transformers' in sys.modules)\n"
     )
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -5,10 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from navpatch.services.grounding.backend import GROUNDING_BACKENDS
 from navpatch.services.grounding.scripted import ScriptedGroundingBackend
-from navpatch.services.vlm.backend import VLM_BACKENDS
 from navpatch.services.vlm.scripted import ScriptedVlmBackend, ScriptError
+from navpatch.shared.backends import build_backend, ensure_backend_registered
 from navpatch.shared.messages import Proposal, RgbImage
 from navpatch.shared.schemas import Action, ExtendMode, ExtentLevel, Intrinsics, Transform
 from navpatch.synthetic.scenario import CABLE_ID, CONE_ID, SyntheticScenario
@@ -62,7 +61,7 @@ def test_vlm_accepts_a_bare_list_and_returns_copies():
     first = vlm.propose(_image(1.0)).proposals[0]
     first.phrase = "changed"
     assert vlm.propose(_image(1.0)).proposals[0].phrase == "a"
-    assert VLM_BACKENDS["scripted"] is ScriptedVlmBackend
+    assert ensure_backend_registered("vlm", "scripted").factory is ScriptedVlmBackend
 
 
 def test_vlm_reads_the_synthetic_script_from_a_file(tmp_path):
@@ -191,7 +190,7 @@ def test_grounding_rejects_an_instance_image_of_another_size():
 
 def test_grounding_from_the_synthetic_scenario_by_frame_seq():
     scenario = SyntheticScenario()
-    backend = GROUNDING_BACKENDS["scripted"].from_options(seed=0)
+    backend = build_backend("grounding", "scripted", {"seed": 0})
     assert isinstance(backend, ScriptedGroundingBackend)
     frame = scenario.frame(12)
     cable = Proposal(category="floor cable", phrase="cable", action=Action.ADD, confidence=0.8)

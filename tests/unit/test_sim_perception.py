@@ -14,8 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from testkit import quiet_error_models
 
-from navpatch.services.grounding.backend import GROUNDING_BACKENDS
-from navpatch.services.vlm.backend import VLM_BACKENDS
+from navpatch.shared.backends import ensure_backend_registered
 from navpatch.shared.messages import Proposal, RgbImage
 from navpatch.shared.schemas import Action, ExtendMode, ExtentLevel, Intrinsics, Transform
 from navpatch.sim.error_formulas import (
@@ -353,10 +352,12 @@ def test_vlm_and_grounding_share_state_through_a_registered_truth():
     truth = frames(60, inst, objects, 0.0, depth) + frames(30, inst, objects, 1.0, depth, 60)
     register_truth("trial-test", store_of(truth))
     try:
-        vlm = VLM_BACKENDS["sim"](
+        vlm = ensure_backend_registered("vlm", "sim").resolve()(
             truth="trial-test", seed=3, params=params(**{"vlm.miss_probability": 0.0})
         )
-        ground = GROUNDING_BACKENDS["sim"](truth="trial-test", seed=3, params=params())
+        ground = ensure_backend_registered("grounding", "sim").resolve()(
+            truth="trial-test", seed=3, params=params()
+        )
     finally:
         unregister_truth("trial-test")
     assert vlm.state is ground.state

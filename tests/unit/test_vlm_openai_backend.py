@@ -23,12 +23,13 @@ import numpy as np
 import pytest
 
 from navpatch.nodes import build_node
-from navpatch.services.vlm.backend import VLM_BACKENDS, VlmBackendError
+from navpatch.services.vlm.backend import VlmBackendError
 from navpatch.services.vlm.config import VlmConfig
 from navpatch.services.vlm.core import VlmCore
 from navpatch.services.vlm.openai_backend import OpenAiVlmBackend
 from navpatch.services.vlm.prompt import load_prompt
 from navpatch.settings import NavPatchSettings
+from navpatch.shared.backends import ensure_backend_registered
 from navpatch.shared.bus import InprocBus
 from navpatch.shared.codec import decode, encode
 from navpatch.shared.keys import Keys
@@ -187,7 +188,7 @@ def test_good_answer_and_the_request_sent(server):
     ]
     assert 0 <= got.latency_s < 2.0
     assert backend.answer_source == "openai:qwen3-vl-flash:navpatch_v2"
-    assert VLM_BACKENDS["openai"] is OpenAiVlmBackend
+    assert ensure_backend_registered("vlm", "openai").resolve() is OpenAiVlmBackend
     (req,) = server.requests
     body = req["body"]
     assert req["path"] == "/v1/chat/completions"
