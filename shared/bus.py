@@ -166,19 +166,25 @@ class Bus(ABC):
 
 
 def key_matches(pattern: str, key: str) -> bool:
-    """Zenoh key-expression match for ``*`` (one chunk) and ``**`` (any chunks)."""
+    """Zenoh key-expression match for ``*`` (one chunk) and ``**`` (any chunks); as in zenoh, a
+    wildcard never matches a verbatim chunk (one starting with "@")."""
     p, k = pattern.split("/"), key.split("/")
 
     def rec(i: int, j: int) -> bool:
         if i == len(p):
             return j == len(k)
         if p[i] == "**":
-            return any(rec(i + 1, jj) for jj in range(j, len(k) + 1))
+            return any(rec(i + 1, jj) for jj in range(j, len(k) + 1) if _no_verbatim(k[j:jj]))
         if j == len(k):
             return False
-        return (p[i] == "*" or p[i] == k[j]) and rec(i + 1, j + 1)
+        wild = p[i] == "*" and not k[j].startswith("@")
+        return (wild or p[i] == k[j]) and rec(i + 1, j + 1)
 
     return rec(0, 0)
+
+
+def _no_verbatim(chunks: list[str]) -> bool:
+    return not any(c.startswith("@") for c in chunks)
 
 
 class _InprocPublisher(Publisher):

@@ -29,6 +29,7 @@ from .codec import MessageError, decode, encode
 from .keys import Keys
 from .messages import Heartbeat
 from .schemas import Message
+from .topics import Topic
 
 M = TypeVar("M", bound=Message)
 log = logging.getLogger(__name__)
@@ -95,6 +96,26 @@ class Service:
 
     def output(self, key: str, *, reliable: bool = False) -> Output:
         return Output(self, self.bus.publisher(key, reliable=reliable))
+
+    def on_topic(
+        self,
+        topic: Topic,
+        handler: Callable[[M], Awaitable[None] | None],
+        *,
+        accept: Callable[[str, bytes], bool] | None = None,
+    ) -> None:
+        """Receive ``topic`` (``shared.topics``) with the schema and this service's inbox as the
+        topic table declares them."""
+        inbox = topic.subscribers[self.name]
+        key = topic.key(self.keys)
+        self.on(key, topic.schema, handler, capacity=inbox.capacity, latest_only=inbox.latest_only,
+                accept=accept)  # fmt: skip
+
+    def output_topic(self, topic: Topic) -> Output:
+        """Publish ``topic`` with the congestion control the topic table declares."""
+        if self.name not in topic.publishers:
+            raise ValueError(f"{self.name} is no publisher of {topic.path} ({topic.publishers})")
+        return self.output(topic.key(self.keys), reliable=topic.reliable)
 
     # lifecycle -----------------------------------------------------------------------------
 

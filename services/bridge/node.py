@@ -37,6 +37,7 @@ from navpatch.shared.messages import (
     RgbImage,
 )
 from navpatch.shared.service import Service
+from navpatch.shared.topics import T
 
 from .config import BridgeConfig
 from .convert import cost_to_occupancy
@@ -54,8 +55,8 @@ class BridgeNode(Service):
     def __init__(self, bus: Bus, keys: Keys, config: BridgeConfig, **kw):
         super().__init__(bus, keys, **kw)
         self.config = config
-        self.out = self.output(keys.occupancy_grid, reliable=True)
-        self.on(keys.costmap, Costmap, self.on_costmap, latest_only=True)
+        self.out = self.output_topic(T.occupancy_grid)
+        self.on_topic(T.costmap, self.on_costmap)
         ros = config.ros
         self.link = ros_link(bus, ros) if ros.enabled or ros.ingest.enabled else None
         self.stream = grids.GridStream(
@@ -75,15 +76,15 @@ class BridgeNode(Service):
                 self.ros_out["mask"] = self.link.publisher(RosTopic(t.keepout_mask, GRID, MAP_QOS))
                 topic = RosTopic(t.filter_info, FILTER_INFO, MAP_QOS)
                 self.ros_out["info"] = self.link.publisher(topic)
-                self.on(keys.patch_set, PatchSet, self.on_patch_set, latest_only=True)
+                self.on_topic(T.patch_set, self.on_patch_set)
         self.ingest = IngestCore(ros.ingest) if ros.ingest.enabled else None
         self.sensor_out = {}
         if self.ingest is not None:  # sensor streams: DROP, the newest sample matters
             self.sensor_out = {
-                LidarScan: self.output(keys.lidar),
-                RgbImage: self.output(keys.rgb),
-                DepthImage: self.output(keys.depth),
-                Pose: self.output(keys.pose, reliable=True),
+                LidarScan: self.output_topic(T.lidar),
+                RgbImage: self.output_topic(T.rgb),
+                DepthImage: self.output_topic(T.depth),
+                Pose: self.output_topic(T.pose),
             }
 
     async def on_start(self) -> None:

@@ -14,9 +14,10 @@ from __future__ import annotations
 from navpatch.shared.bus import Bus
 from navpatch.shared.keys import Keys
 from navpatch.shared.liveness import PeerWatch
-from navpatch.shared.messages import Costmap, LidarScan, PatchSet, Pose
+from navpatch.shared.messages import Costmap, PatchSet, Pose
 from navpatch.shared.service import Service
 from navpatch.shared.timeline import PoseHistory
+from navpatch.shared.topics import T
 
 from .config import FusionConfig
 from .core import FusionCore
@@ -30,16 +31,16 @@ class FusionNode(Service):
         super().__init__(bus, keys, **kw)
         self.poses = PoseHistory()
         self.schedule = FusionSchedule(FusionCore(config), self.poses.matrix_at)
-        self.out = self.output(keys.costmap, reliable=True)
+        self.out = self.output_topic(T.costmap)
         self.patch_watch: PeerWatch | None = None
         if config.patch_heartbeat_timeout_s and bus.realtime:
             self.schedule.patch_link_up = False  # until a patch worker shows up
             self.patch_watch = PeerWatch(
                 bus, keys, "patches", config.patch_heartbeat_timeout_s, self.on_patch_link
             )
-        self.on(keys.patch_set, PatchSet, self.on_patch_set, capacity=256)
-        self.on(keys.lidar, LidarScan, self._feed(self.schedule.add_scan), capacity=16)
-        self.on(keys.pose, Pose, self.on_pose, capacity=256)
+        self.on_topic(T.patch_set, self.on_patch_set)
+        self.on_topic(T.lidar, self._feed(self.schedule.add_scan))
+        self.on_topic(T.pose, self.on_pose)
 
     async def on_start(self) -> None:
         if self.patch_watch is not None:

@@ -11,8 +11,9 @@ from collections.abc import Callable
 
 from navpatch.shared.bus import Bus
 from navpatch.shared.keys import Keys
-from navpatch.shared.messages import DepthImage, Detections, LidarScan, ObservationSet, Pose
+from navpatch.shared.messages import Detections, ObservationSet
 from navpatch.shared.service import Rejected, Service
+from navpatch.shared.topics import T
 
 from .config import GeometryConfig
 from .core import GeometryCore
@@ -24,11 +25,11 @@ class GeometryNode(Service):
     def __init__(self, bus: Bus, keys: Keys, config: GeometryConfig, **kw):
         super().__init__(bus, keys, **kw)
         self.core = GeometryCore(config)
-        self.out = self.output(keys.observations, reliable=True)
-        self.on(keys.lidar, LidarScan, self._feed(self.core.push_lidar), capacity=8)
-        self.on(keys.depth, DepthImage, self._feed(self.core.push_depth), capacity=8)
-        self.on(keys.pose, Pose, self._feed(self.core.push_pose), capacity=256)
-        self.on(keys.detections, Detections, self.on_detections, capacity=32)
+        self.out = self.output_topic(T.observations)
+        self.on_topic(T.lidar, self._feed(self.core.push_lidar))
+        self.on_topic(T.depth, self._feed(self.core.push_depth))
+        self.on_topic(T.pose, self._feed(self.core.push_pose))
+        self.on_topic(T.detections, self.on_detections)
         self._push_detections = self._feed(self.core.push_detections)
 
     def on_detections(self, dets: Detections) -> None:

@@ -19,8 +19,9 @@ import msgpack
 from navpatch.shared.bus import Bus
 from navpatch.shared.keys import Keys
 from navpatch.shared.liveness import PeerWatch
-from navpatch.shared.messages import ProposalSet, RgbImage
+from navpatch.shared.messages import RgbImage
 from navpatch.shared.service import Rejected, Service
+from navpatch.shared.topics import T
 
 from .backend import GroundingBackend
 from .config import GroundingConfig
@@ -36,13 +37,13 @@ class GroundingNode(Service):
         super().__init__(bus, keys, **kw)
         self.core = GroundingCore(config)
         self.backend = backend
-        self.out = self.output(keys.detections, reliable=True)
+        self.out = self.output_topic(T.detections)
         self.ring = WorkerRing(self.worker)
         self.peers: PeerWatch | None = None
         if bus.realtime:
             self.peers = PeerWatch(bus, keys, self.name, config.worker_timeout_s, self.on_peers)
-        self.on(keys.proposals, ProposalSet, self.core.add_proposals)
-        self.on(keys.rgb, RgbImage, self.on_image, latest_only=True, accept=self._mine)
+        self.on_topic(T.proposals, self.core.add_proposals)
+        self.on_topic(T.rgb, self.on_image, accept=self._mine)
 
     async def on_start(self) -> None:
         if self.peers is not None:

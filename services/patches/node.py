@@ -18,6 +18,7 @@ from navpatch.shared.bus import Bus
 from navpatch.shared.keys import Keys
 from navpatch.shared.messages import ObservationSet, PatchEvent, Pose
 from navpatch.shared.service import Rejected, Service
+from navpatch.shared.topics import T
 
 from .config import PatchConfig
 from .core import PatchCore, StampOutOfOrder
@@ -50,10 +51,10 @@ class PatchNode(Service):
                 n,
                 self.last_stamp,
             )
-        self.events = self.output(keys.patch_events, reliable=True)
-        self.active = self.output(keys.patch_set, reliable=True)
-        self.on(keys.observations, ObservationSet, self.on_observations, capacity=256)
-        self.on(keys.pose, Pose, self.on_pose, latest_only=True)
+        self.events = self.output_topic(T.patch_events)
+        self.active = self.output_topic(T.patch_set)
+        self.on_topic(T.observations, self.on_observations)
+        self.on_topic(T.pose, self.on_pose)
 
     def on_observations(self, obs: ObservationSet) -> None:
         try:

@@ -25,9 +25,10 @@ from functools import partial
 
 from navpatch.shared.bus import Bus
 from navpatch.shared.keys import Keys
-from navpatch.shared.messages import CameraView, Pose, RgbImage
+from navpatch.shared.messages import CameraView, RgbImage
 from navpatch.shared.service import Service
 from navpatch.shared.timeline import PoseHistory
+from navpatch.shared.topics import T
 from navpatch.shared.view import camera_view
 
 from .backend import VlmAnswer, VlmBackend, VlmBackendError
@@ -46,9 +47,9 @@ class VlmNode(Service):
         self.core = VlmCore(config)
         self.backend = backend
         self.poses = PoseHistory(tolerance_s=config.pose_tolerance_s)
-        self.out = self.output(keys.proposals, reliable=True)
-        self.on(keys.pose, Pose, self.poses.add, capacity=256)
-        self.on(keys.rgb, RgbImage, self.on_image, latest_only=True)
+        self.out = self.output_topic(T.proposals)
+        self.on_topic(T.pose, self.poses.add)
+        self.on_topic(T.rgb, self.on_image)
 
     async def view_at(self, image: RgbImage) -> CameraView | None:
         """The camera view of ``image`` at its stamp, or None when the pose there is unknown.
