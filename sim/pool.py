@@ -14,6 +14,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import signal
 import tempfile
+import threading
 import time
 import traceback
 from collections.abc import Callable, Sequence
@@ -81,15 +82,36 @@ def _worker_init() -> None:
 
 
 class WallLimitExceeded(BaseException):
-    """Raised by the alarm in a trial that ran past its wall-clock limit.
+    """Raised by the second alarm in a trial that did not stop at the first one.
 
     A ``BaseException``, so that the services' own ``except Exception`` guards (which keep a
     node alive through a handler bug) cannot swallow it and let the trial run on.
     """
 
 
-def _on_alarm(signum, frame):
-    raise WallLimitExceeded("trial exceeded its wall-clock limit")
+HARD_LIMIT_GRACE_S = 10.0
+"""Wall seconds between the soft stop and the hard one (see ``run_task``)."""
+
+
+def _arm_wall_limit(wall_limit_s: float, stop: threading.Event) -> None:
+    """At the limit, ask the trial to stop at its next step (``stop``); if it is still running
+    ``HARD_LIMIT_GRACE_S`` later, raise ``WallLimitExceeded`` wherever the main thread is.
+
+    Raising at the first alarm lost trials: the signal lands in whatever code the main thread
+    runs, and when that is a node's handler task, asyncio stores the exception in that task
+    (only KeyboardInterrupt and SystemExit propagate out of a task), the bus then waits for the
+    dead inbox for ever and the worker hangs. The soft stop ends the trial loop itself.
+    """
+
+    def on_alarm(signum, frame):
+        if not stop.is_set():
+            stop.set()
+            signal.setitimer(signal.ITIMER_REAL, HARD_LIMIT_GRACE_S)
+            return
+        raise WallLimitExceeded("trial exceeded its wall-clock limit")
+
+    signal.signal(signal.SIGALRM, on_alarm)
+    signal.setitimer(signal.ITIMER_REAL, wall_limit_s)
 
 
 def run_task(task: TrialTask, wall_limit_s: float | None = None) -> Result:
@@ -98,15 +120,17 @@ def run_task(task: TrialTask, wall_limit_s: float | None = None) -> Result:
 
     t0, c0 = time.perf_counter(), time.process_time()
     out: Result = {"task": asdict(task), "record": None, "error": None, "sim_time_s": None}
+    stop = threading.Event()  # set by the wall-clock limit
     if wall_limit_s and wall_limit_s > 0:
-        signal.signal(signal.SIGALRM, _on_alarm)
-        signal.setitimer(signal.ITIMER_REAL, wall_limit_s)
+        _arm_wall_limit(wall_limit_s, stop)
     try:
         with tempfile.TemporaryDirectory(prefix="navpatch-trial-") as tmp:
             same = {k: getattr(task, k) for k in ("configuration", "seed", "timeout_s")}
             overrides = dict(task.overrides)
             spec = TrialSpec(task.source, error_overrides=overrides, shade_rgb=False, **same)
-            result = run_trial(spec, Path(tmp))
+            result = run_trial(spec, Path(tmp), stop=stop)
+        if stop.is_set():
+            raise WallLimitExceeded("trial exceeded its wall-clock limit (stopped at a step)")
         out |= {"record": record_to_dict(result.record), "sim_time_s": result.sim_time_s}
     except (Exception, WallLimitExceeded) as exc:  # a trial's crash is data, not the end
         out["error"] = "".join(traceback.format_exception_only(exc)).strip()
