@@ -143,13 +143,6 @@ def polygons_intersect(p: np.ndarray, q: np.ndarray, tol_m: float = CONTACT_TOLE
     return polygon_distance(p, q) <= tol_m
 
 
-def polygon_intersects_disc(
-    polygon: np.ndarray, disc: Disc, tol_m: float = CONTACT_TOLERANCE_M
-) -> bool:
-    """Whether a polygon touches or overlaps a disc."""
-    return polygon_disc_distance(polygon, disc) <= tol_m
-
-
 def _bound(shape: Shape) -> tuple[float, float, float]:
     """A circle (x, y, radius) enclosing ``shape``: cheap lower bounds for the nearest search."""
     if isinstance(shape, Disc):

@@ -128,6 +128,12 @@ class PatchCore:
 
     # outputs ---------------------------------------------------------------------------------
 
+    @property
+    def newest_stamp(self) -> float | None:
+        """The newest stamp processed, observation set or tick (None before any)."""
+        stamps = [s for s in (self._newest_update, self._newest_tick) if s is not None]
+        return max(stamps) if stamps else None
+
     def active_patches(self) -> list[Patch]:
         """The committed patches, by instance id."""
         return [_patch_msg(t) for _, t in sorted(self.tracks.items()) if t.patch is not None]

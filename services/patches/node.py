@@ -41,8 +41,7 @@ class PatchNode(Service):
         self.core = restored or PatchCore(config, static)
         self.restored = restored is not None
         if restored is not None:
-            stamps = [s for s in (restored._newest_update, restored._newest_tick) if s is not None]
-            self.last_stamp = max(stamps) if stamps else None
+            self.last_stamp = restored.newest_stamp
             n = len(restored.active_patches())
             log.info(
                 "patches restored from %s: %d instances, %d patches, newest stamp %s",
