@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from navpatch.bench_fusion import fusion_tick_bench
 from navpatch.nodes import build_node
 from navpatch.settings import effective_config, load_settings
 from navpatch.shared.bus import Bus, InprocBus
@@ -48,9 +49,9 @@ def bench_frame():
     """(pose, lidar, depth, detections) of the benchmark frame."""
     from navpatch.services.grounding.config import GroundingConfig
     from navpatch.services.grounding.core import GroundingCore
-    from navpatch.services.grounding.scripted import ScriptedGroundingBackend
     from navpatch.shared.messages import Proposal
     from navpatch.synthetic import SyntheticScenario
+    from navpatch.synthetic.backends import synthetic_grounding
 
     scenario = SyntheticScenario(seed=0, lidar_rays=30_000)
     frame = scenario.frame(FRAME_INDEX)
@@ -70,7 +71,7 @@ def bench_frame():
         )
         for a in scenario.vlm_script()["answers"][0]["proposals"]
     ]
-    backend = ScriptedGroundingBackend.from_synthetic(seed=0)
+    backend = synthetic_grounding(seed=0)
     found = backend.detect(frame.rgb, proposals)
     dets = GroundingCore(GroundingConfig()).build(frame.rgb, None, found)
     if len(dets.detections) != 4:
@@ -210,7 +211,8 @@ def stage_compute(settings, frame, n: int = 30) -> dict[str, dict[str, float]]:
 
 
 def fusion_time(size: int, n_patches: int = 100, n: int = 30) -> dict[str, float]:
-    """Median compose time of a size x size grid with ``n_patches`` active patches."""
+    """Median time of one frozen ``compose`` call (one scan, one stamp, ``n_patches`` patches):
+    a part of the tick only; the tick itself is ``bench_fusion``'s."""
     from navpatch.services.fusion.config import FusionConfig
     from navpatch.services.fusion.core import FusionCore
     from navpatch.services.fusion.static_map import StaticMap
@@ -257,7 +259,11 @@ def run_latency_bench(out: Path, trials: int = 200) -> dict[str, Any]:
             "zenoh_via_router": _stats(asyncio.run(_zenoh(settings, frame, trials, out, "client"))),
         },
         "stage_ms": stage_compute(settings, frame),
-        "fusion_ms": {"grid_400": fusion_time(400), "grid_2000": fusion_time(2000)},
+        "fusion_ms": {
+            **fusion_tick_bench(),  # the whole tick, as the service runs it
+            "compose_only_400": fusion_time(400),  # one frozen compose call, for comparison
+            "compose_only_2000": fusion_time(2000),
+        },
         "frame": {
             "lidar_points": len(frame[1].points),
             "depth": list(frame[2].depth_m.shape),
