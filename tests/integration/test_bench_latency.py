@@ -20,6 +20,16 @@ def test_latency_json_keys(tmp_path):
         assert stats["n"] >= 4  # four instances commit per trial
         assert 0 < stats["median"] <= stats["p99"]
     assert {"geometry", "patches"} <= set(data["stage_ms"])
-    assert data["fusion_ms"]["grid_2000"]["median"] > 0
+    fusion = data["fusion_ms"]
+    for name in ("tick_400", "tick_400_scattered", "tick_2000", "tick_2000_scattered"):
+        tick = fusion[name]
+        # 60 scans at 10 Hz give a costmap per 5 Hz tick: 30, the first 3 untimed (warm-up)
+        assert (tick["scans"], tick["costmaps"], tick["ticks_timed"]) == (60, 30, 27)
+        assert 0 < tick["median"] <= tick["p99"]
+        assert set(tick["parts"]) == {"scan", "patches", "compose", "encode"}
+        # each part is inside the tick it was timed in
+        assert all(part["median"] <= tick["p99"] for part in tick["parts"].values())
+    assert fusion["floor_2000"]["copy_grid"] > 0 and fusion["target_2000"]["median"] == 10.0
+    assert fusion["compose_only_2000"]["median"] > 0
     assert data["frame"] == {"lidar_points": 20000, "depth": [240, 424], "instances": 4}
     assert data["machine"]["cores"] >= 1
