@@ -24,16 +24,9 @@ from navpatch.services.geometry.config import GeometryConfig
 from navpatch.services.grounding.config import GroundingConfig
 from navpatch.services.patches.config import PatchConfig
 from navpatch.services.vlm.config import VlmConfig
-from navpatch.shared.backends import declare_backend_module
 from navpatch.shared.zenoh_bus import ZenohSettings
 
 log = logging.getLogger(__name__)
-
-# the simulator's backends, by module name only: their options are checked when a configuration
-# naming them loads, and nothing is imported otherwise (an entry point of group
-# navpatch.backends, "vlm.sim", would do the same from the simulator's side)
-for _kind in ("vlm", "grounding"):
-    declare_backend_module(_kind, "sim", "navpatch.sim.perception")
 
 
 class ServiceSettings(BaseModel):

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 from pydantic import BaseModel
 
-from navpatch.shared.backends import declare_backend_module, register_backend
+from navpatch.shared.backends import register_backend
 from navpatch.shared.messages import Detection, Proposal, RgbImage
 
 from .gdino_sam2_config import GdinoSam2Options
@@ -41,7 +41,6 @@ def register_grounding_backend(name: str, options: type[BaseModel] | None = None
 
 
 # the built-in backends: gdino_sam2's options known without importing torch's side of it
-declare_backend_module(KIND, "scripted", "navpatch.services.grounding.scripted")
 register_backend(
     KIND, "gdino_sam2", GdinoSam2Options, "navpatch.services.grounding.gdino_sam2:GdinoSam2Backend"
 )

@@ -8,47 +8,31 @@ pixels ``(x0, y0, x1 + 1, y1 + 1)``, its phrase, category, action, mode and exte
 proposal, its score fixed. This is the perfect detector; the downstream stages are then tested on
 their own errors (partial views, border masks, sparse LiDAR), not on a model's.
 
-The source is any callable ``instances(image) -> (instance image (H, W) int, {id: category})``;
-``from_synthetic`` builds one from ``SyntheticScenario`` frames looked up by ``image.seq``.
+The source is any callable ``instances(image) -> (instance image (H, W) int, {id: category})``.
+This module is the mechanism only and registers nothing: backend ``scripted``, whose source is
+the synthetic scenario's frames looked up by ``image.seq``, is registered by
+``navpatch.synthetic.backends`` (entry point ``grounding.scripted``), so no service imports the
+test world.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 
 from navpatch.shared.messages import Detection, Mask, Proposal, RgbImage
 
-from .backend import GroundingBackend, register_grounding_backend
+from .backend import GroundingBackend
 
 InstanceSource = Callable[[RgbImage], tuple[np.ndarray, dict[int, str]]]
 """Ground truth for an image: its instance id image (0: background) and id -> category."""
 
 
-class ScriptedGroundingOptions(BaseModel):
-    """``backend_options`` of ``backend: scripted`` (grounding): the synthetic scenario whose
-    ground truth is detected, and the detector's two numbers. The scenario fields are
-    ``SyntheticScenario``'s keyword arguments, with its defaults."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    synthetic_seed: int | None = Field(None, description="the scenario's seed (wins over seed)")
-    seed: int = Field(0, description="the scenario's seed when synthetic_seed is null")
-    min_pixels: int = Field(30, ge=1, description="an object's least visible pixels to be found")
-    score: float = Field(0.9, ge=0, le=1, description="every detection's score")
-    rate_hz: float = Field(6.0, gt=0, description="the scenario's frame rate")
-    lidar_rays: int = Field(4000, ge=1, description="the scenario's rays per scan")
-    duration_s: float = Field(31.0, gt=0, description="the scenario's duration")
-    lidar_noise_m: float = Field(0.01, ge=0, description="the scenario's LiDAR range noise sigma")
-    cache_size: int = Field(16, ge=1, description="frames the scenario keeps rendered")
-
-
-@register_grounding_backend("scripted", ScriptedGroundingOptions)
 class ScriptedGroundingBackend(GroundingBackend):
     """A perfect detector over a ground-truth instance source."""
+
+    name = "scripted"
 
     def __init__(self, instances: InstanceSource, min_pixels: int = 30, score: float = 0.9):
         if min_pixels < 1:
@@ -58,41 +42,6 @@ class ScriptedGroundingBackend(GroundingBackend):
         self.instances = instances
         self.min_pixels = int(min_pixels)
         self.score = float(score)
-
-    @classmethod
-    def from_synthetic(
-        cls, seed: int = 0, min_pixels: int = 30, score: float = 0.9, **scenario: Any
-    ) -> ScriptedGroundingBackend:
-        """Ground truth from ``SyntheticScenario(seed, **scenario)``, frame = ``image.seq``.
-
-        The image must be that scenario's frame: its stamp and size are checked, so a replay of
-        another scenario (other seed, rate or duration) fails loudly instead of detecting
-        objects at the wrong place.
-        """
-        from navpatch.synthetic.scenario import SyntheticScenario
-
-        sc = SyntheticScenario(seed=seed, **scenario)
-        categories = sc.categories
-
-        def lookup(image: RgbImage) -> tuple[np.ndarray, dict[int, str]]:
-            if not 0 <= image.seq < sc.n_frames or abs(sc.stamp(image.seq) - image.stamp) > 1e-6:
-                raise ValueError(
-                    f"image seq {image.seq} at stamp {image.stamp:.3f} s is no frame of the "
-                    f"synthetic scenario (rate {sc.rate_hz} Hz, {sc.n_frames} frames)"
-                )
-            return sc.instance_image(image.seq), categories
-
-        return cls(lookup, min_pixels=min_pixels, score=score)
-
-    @classmethod
-    def from_options(
-        cls, synthetic_seed: int | None = None, seed: int = 0, **options: Any
-    ) -> ScriptedGroundingBackend:
-        """Construction from configuration (``backend_options``): the synthetic scenario of
-        ``synthetic_seed`` (or ``seed``); other options go to ``from_synthetic``."""
-        return cls.from_synthetic(
-            seed=seed if synthetic_seed is None else synthetic_seed, **options
-        )
 
     def detect(self, image: RgbImage, proposals: Sequence[Proposal]) -> list[Detection]:
         ids, categories = self.instances(image)

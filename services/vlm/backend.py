@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 from pydantic import BaseModel
 
-from navpatch.shared.backends import declare_backend_module, register_backend
+from navpatch.shared.backends import register_backend
 from navpatch.shared.messages import Proposal, RgbImage
 
 from .openai_options import OpenAiVlmOptions
@@ -71,7 +71,6 @@ def register_vlm_backend(name: str, options: type[BaseModel] | None = None):
 
 
 # the built-in backends: options known without importing the implementation (openai's client)
-declare_backend_module(KIND, "scripted", "navpatch.services.vlm.scripted")
 register_backend(
     KIND, "openai", OpenAiVlmOptions, "navpatch.services.vlm.openai_backend:OpenAiVlmBackend"
 )

@@ -11,6 +11,10 @@ The file is YAML (or JSON, a YAML subset): either a mapping with an ``answers`` 
 what ``SyntheticScenario.write_vlm_script`` writes, or the bare list. Every entry is validated with
 pydantic (``Proposal`` for each proposal); a malformed file fails at construction with an error
 naming the entry.
+
+This module is the mechanism only and registers nothing: backend ``scripted``, whose answers are
+the synthetic scenario's when no script is given, is registered by ``navpatch.synthetic.backends``
+(entry point ``vlm.scripted``), so no service imports the test world.
 """
 
 from __future__ import annotations
@@ -21,12 +25,12 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import Field, ValidationError
 
 from navpatch.shared.messages import Proposal, RgbImage
 from navpatch.shared.schemas import FiniteFloat, Model
 
-from .backend import VlmAnswer, VlmBackend, register_vlm_backend
+from .backend import VlmAnswer, VlmBackend
 
 
 class ScriptedAnswer(Model):
@@ -68,56 +72,31 @@ def parse_script(data: Any, source: str = "<script>") -> list[ScriptedAnswer]:
     return answers
 
 
-class ScriptedVlmOptions(BaseModel):
-    """``backend_options`` of ``backend: scripted`` (VLM): where the answers come from."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    script_path: str | None = Field(None, description="YAML (or JSON) script of answers")
-    script: Any = Field(None, description="the script's content itself, instead of a file")
-    synthetic: dict[str, Any] | None = Field(
-        None,
-        description="without a script: keyword arguments of the synthetic scenario whose "
-        "answers are replayed (SyntheticScenario's defaults when null)",
-    )
-    default_latency_s: float = Field(
-        0.0, ge=0, description="latency of the empty answer given before the first scripted one"
-    )
-
-
-@register_vlm_backend("scripted", ScriptedVlmOptions)
 class ScriptedVlmBackend(VlmBackend):
-    """Replays a scenario file's answers by sensor time.
+    """Replays a script's answers by sensor time.
 
-    Give ``script_path`` (a YAML file) or ``script`` (the loaded content). With neither, the
-    answers are those of the synthetic scenario built with ``synthetic`` (keyword arguments of
-    ``SyntheticScenario``; its defaults when omitted), so ``backend: scripted`` runs the
-    synthetic replay with no file to write. ``default_latency_s`` is the latency reported for
-    the empty answer given before the first scripted one.
+    Give ``script_path`` (a YAML file) or ``script`` (the loaded content; ``source`` names it in
+    errors). ``default_latency_s`` is the latency reported for the empty answer given before the
+    first scripted one.
     """
+
+    name = "scripted"
 
     def __init__(
         self,
         script_path: str | None = None,
         script: Any = None,
-        synthetic: Mapping[str, Any] | None = None,
         default_latency_s: float = 0.0,
+        source: str = "<script>",
     ):
-        if script_path is not None and script is not None:
-            raise ValueError("give script_path or script, not both")
+        if (script_path is None) == (script is None):
+            raise ValueError("give script_path or script, one of them")
         if script_path is not None:
             source = str(script_path)
             try:
                 script = yaml.safe_load(Path(script_path).read_text())
             except (OSError, yaml.YAMLError) as err:
                 raise ScriptError(f"{source}: cannot read the script: {err}") from None
-        elif script is None:
-            from navpatch.synthetic.scenario import SyntheticScenario
-
-            source = "synthetic scenario"
-            script = SyntheticScenario(**dict(synthetic or {})).vlm_script()
-        else:
-            source = "<script>"
         self.source = source
         self.answers = parse_script(script, source)
         self._stamps = [a.stamp for a in self.answers]

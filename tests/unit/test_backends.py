@@ -11,10 +11,15 @@ import sys
 import pytest
 
 from navpatch.errors import UserError
-from navpatch.services.grounding.scripted import ScriptedGroundingBackend, ScriptedGroundingOptions
-from navpatch.services.vlm.scripted import ScriptedVlmBackend, ScriptedVlmOptions
 from navpatch.settings import effective_config, load_settings
 from navpatch.shared.backends import FreeOptions, known_backends, options_model
+from navpatch.synthetic.backends import (
+    ScriptedGroundingOptions,
+    ScriptedVlmOptions,
+    scripted_grounding,
+    scripted_vlm,
+    synthetic_grounding,
+)
 from navpatch.synthetic.scenario import SyntheticScenario
 
 IN_TREE = {"vlm": ["openai", "scripted", "sim"], "grounding": ["gdino_sam2", "scripted", "sim"]}
@@ -39,11 +44,11 @@ def defaults(fn, skip=()) -> dict:
 
 def test_option_defaults_are_the_constructors_defaults():
     vlm = ScriptedVlmOptions()
-    assert defaults(ScriptedVlmBackend.__init__) == vlm.model_dump()
+    assert defaults(scripted_vlm) == vlm.model_dump()
     ground = ScriptedGroundingOptions().model_dump()
     scenario = defaults(SyntheticScenario.__init__)
-    expected = {**scenario, **defaults(ScriptedGroundingBackend.from_options)}
-    expected |= defaults(ScriptedGroundingBackend.from_synthetic)
+    expected = {**scenario, **defaults(scripted_grounding)}
+    expected |= defaults(synthetic_grounding)
     assert ground == expected
     from navpatch.sim.perception import SimBackendOptions, SimVlmBackend
 

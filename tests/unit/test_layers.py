@@ -64,8 +64,13 @@ def test_the_layers_hold(tmp_path):
         ("services/vlm/__main__.py", "import navpatch.cli", "navpatch.services.vlm.__main__ ->"),
         # the production node factory loading the simulator's backends
         ("nodes.py", "import navpatch.sim.perception", "navpatch.nodes -> navpatch.sim"),
-        # a scripted backend reading the test world
+        # a service reading the test world, the scripted backends included (no exception left)
         ("services/grounding/core.py", "import navpatch.synthetic", "navpatch.services.grounding"),
+        (
+            "services/vlm/scripted.py",
+            "import navpatch.synthetic.scenario",
+            "navpatch.services.vlm.scripted -> navpatch.synthetic.scenario",
+        ),
         ("shared/bus.py", "import navpatch.services.vlm.core", "navpatch.shared.bus ->"),
         ("runtime.py", "import navpatch.replay", "navpatch.runtime -> navpatch.replay"),
     ],

@@ -10,6 +10,7 @@ from navpatch.services.vlm.scripted import ScriptedVlmBackend, ScriptError
 from navpatch.shared.backends import build_backend, ensure_backend_registered
 from navpatch.shared.messages import Proposal, RgbImage
 from navpatch.shared.schemas import Action, ExtendMode, ExtentLevel, Intrinsics, Transform
+from navpatch.synthetic.backends import scripted_grounding, scripted_vlm
 from navpatch.synthetic.scenario import CABLE_ID, CONE_ID, SyntheticScenario
 
 
@@ -61,7 +62,8 @@ def test_vlm_accepts_a_bare_list_and_returns_copies():
     first = vlm.propose(_image(1.0)).proposals[0]
     first.phrase = "changed"
     assert vlm.propose(_image(1.0)).proposals[0].phrase == "a"
-    assert ensure_backend_registered("vlm", "scripted").factory is ScriptedVlmBackend
+    assert ensure_backend_registered("vlm", "scripted").factory is scripted_vlm
+    assert ensure_backend_registered("grounding", "scripted").factory is scripted_grounding
 
 
 def test_vlm_reads_the_synthetic_script_from_a_file(tmp_path):
@@ -75,8 +77,8 @@ def test_vlm_reads_the_synthetic_script_from_a_file(tmp_path):
     assert by_category["traffic cone"].extent is ExtentLevel.MEDIUM
     assert by_category["curtain"].action is Action.REMOVE
     assert by_category["box"].confidence < 0.65
-    # the default (no file) is the same synthetic script
-    default = ScriptedVlmBackend().propose(_image(0.0))
+    # backend "scripted" with no script is the same synthetic script
+    default = build_backend("vlm", "scripted").propose(_image(0.0))
     assert default.proposals == answer.proposals
 
 
@@ -127,6 +129,8 @@ def test_vlm_unreadable_or_shapeless_scripts_fail_clearly(tmp_path):
         ScriptedVlmBackend(script={"entries": []})
     with pytest.raises(ScriptError, match="list of answers"):
         ScriptedVlmBackend(script=42)
+    with pytest.raises(ValueError, match="one of them"):
+        ScriptedVlmBackend()  # the synthetic default is backend "scripted"'s, not the mechanism's
 
 
 # scripted grounding ------------------------------------------------------------------------------
