@@ -10,14 +10,16 @@ also says how far the frame's camera view (synced pose, then the camera extrinsi
 view of the VLM image its proposals came from (``view_change``, ``shared.view``), so that
 navpatch-plus can tell a stale phrase. ``GeometryCore`` wraps it with ``FrameSync``: each push
 may complete waiting detection frames and returns the finished ``ObservationSet`` messages, one
-per processed ``Detections`` (also when it holds no detection). No I/O, no clock: the node feeds
-decoded messages and publishes what comes back.
+per processed ``Detections`` (also when it holds no detection), with what it refused and
+discarded (``GeometryResult``). No I/O, no clock: the node feeds decoded messages, publishes
+what comes back and counts the rest.
 """
 
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -247,49 +249,64 @@ def observe(
     )
 
 
-class GeometryCore:
-    """Synchronisation plus ``observe``: push messages, get finished ``ObservationSet``s back.
+@dataclass(frozen=True)
+class GeometryResult:
+    """What one push gives back: the observation sets of the frames it completed (in order),
+    why the pushed message itself was refused (``stale_stamp_<stream>``; None: it was taken),
+    and the parts of those frames that could not be used, by reason (``no_pose`` frames,
+    ``depth_size_mismatch``, ``extend_without_mode``, ``points_beyond_range``,
+    ``points_beyond_map_limit``, ``cluster_on_floor``: an EXTEND or REMOVE modality left
+    without a region)."""
 
-    ``rejected`` counts pushed messages refused (``stale_stamp_<stream>``); ``discarded`` counts
-    parts of accepted ones that could not be used (``no_pose`` frames, ``depth_size_mismatch``,
-    ``extend_without_mode``, ``points_beyond_range``, ``points_beyond_map_limit``,
-    ``cluster_on_floor``: an EXTEND or REMOVE modality left without a region); ``counts``
-    counts processed frames
-    (``frames``, ``expired_frames``, ``frames_without_lidar``, ``frames_without_depth``,
-    ``instances``, ``admitted``) for the node's heartbeat.
+    observations: list[ObservationSet] = field(default_factory=list)
+    rejected: str | None = None
+    discarded: Counter[str] = field(default_factory=Counter)
+
+
+class GeometryCore:
+    """Synchronisation plus ``observe``: push messages, get a ``GeometryResult`` back (the
+    finished ``ObservationSet``s, and what was refused or discarded, for the node to count).
+
+    ``counts`` counts processed frames (``frames``, ``expired_frames``, ``frames_without_lidar``,
+    ``frames_without_depth``, ``instances``, ``admitted``) for the node's heartbeat.
     """
 
     def __init__(self, config: GeometryConfig | None = None):
         self.config = config or GeometryConfig()
         self.sync = FrameSync(self.config)
-        self.rejected: Counter[str] = self.sync.rejected
-        self.discarded: Counter[str] = self.sync.discarded
         self.counts: Counter[str] = Counter()
 
-    def push_lidar(self, scan: LidarScan) -> list[ObservationSet]:
-        """Take a LiDAR scan; return the observation sets of the frames it completed."""
-        return self._drain() if self.sync.push_lidar(scan) else []
+    def push_lidar(self, scan: LidarScan) -> GeometryResult:
+        """Take a LiDAR scan; return the frames it completed."""
+        return self._drain(self.sync.push_lidar(scan))
 
-    def push_depth(self, depth: DepthImage) -> list[ObservationSet]:
-        """Take a depth image; return the observation sets of the frames it completed."""
-        return self._drain() if self.sync.push_depth(depth) else []
+    def push_depth(self, depth: DepthImage) -> GeometryResult:
+        """Take a depth image; return the frames it completed."""
+        return self._drain(self.sync.push_depth(depth))
 
-    def push_pose(self, pose: Pose) -> list[ObservationSet]:
-        """Take a robot pose; return the observation sets of the frames it completed."""
-        return self._drain() if self.sync.push_pose(pose) else []
+    def push_pose(self, pose: Pose) -> GeometryResult:
+        """Take a robot pose; return the frames it completed."""
+        return self._drain(self.sync.push_pose(pose))
 
-    def push_detections(self, detections: Detections) -> list[ObservationSet]:
-        """Take a detection frame; return the observation sets of the frames it completed."""
-        return self._drain() if self.sync.push_detections(detections) else []
+    def push_detections(self, detections: Detections) -> GeometryResult:
+        """Take a detection frame; return the frames it completed."""
+        return self._drain(self.sync.push_detections(detections))
 
-    def flush(self) -> list[ObservationSet]:
+    def flush(self) -> GeometryResult:
         """Process every waiting frame with what exists (end of a run)."""
-        return [self._process(f) for f in self.sync.flush()]
+        return self._complete(self.sync.flush)
 
-    def _drain(self) -> list[ObservationSet]:
-        return [self._process(f) for f in self.sync.pop_due()]
+    def _drain(self, refused: str | None) -> GeometryResult:
+        if refused is not None:  # a refused message completes nothing
+            return GeometryResult(rejected=refused)
+        return self._complete(self.sync.pop_due)
 
-    def _process(self, frame: SyncedFrame) -> ObservationSet:
+    def _complete(self, take: Callable[[Counter[str]], list[SyncedFrame]]) -> GeometryResult:
+        discarded: Counter[str] = Counter()
+        frames = take(discarded)
+        return GeometryResult([self._process(f, discarded) for f in frames], None, discarded)
+
+    def _process(self, frame: SyncedFrame, discarded: Counter[str]) -> ObservationSet:
         cfg = self.config
         self.counts["frames"] += 1
         self.counts["expired_frames"] += int(frame.expired)
@@ -300,7 +317,7 @@ class GeometryCore:
         self.counts["frames_without_depth"] += int(
             has_work and cfg.use_depth and frame.depth is None
         )
-        out = observe(frame.detections, frame.lidar, frame.depth, frame.pose, cfg, self.discarded)
+        out = observe(frame.detections, frame.lidar, frame.depth, frame.pose, cfg, discarded)
         self.counts["instances"] += len(out.observations)
         self.counts["admitted"] += sum(o.admitted for o in out.observations)
         return out

@@ -11,12 +11,12 @@ from collections.abc import Callable
 
 from navpatch.shared.bus import Bus
 from navpatch.shared.keys import Keys
-from navpatch.shared.messages import Detections, ObservationSet
+from navpatch.shared.messages import Detections
 from navpatch.shared.service import Rejected, Service
 from navpatch.shared.topics import T
 
 from .config import GeometryConfig
-from .core import GeometryCore
+from .core import GeometryCore, GeometryResult
 
 
 class GeometryNode(Service):
@@ -40,19 +40,17 @@ class GeometryNode(Service):
                 self.discard("empty_mask", f"frame {dets.image_seq} detection {i} ({d.category})")
         self._push_detections(dets)
 
-    def _feed(self, push: Callable[..., list[ObservationSet]]):
+    def _feed(self, push: Callable[..., GeometryResult]):
         def handler(msg) -> None:
-            refused_before = self.core.rejected.copy()
-            discarded_before = self.core.discarded.copy()
-            for obs in push(msg):
+            result = push(msg)
+            for obs in result.observations:
                 self.last_stamp = obs.stamp
                 self.out.put(obs)
             what = f"{type(msg).__name__} at stamp {msg.stamp:.3f}"
-            for reason, n in (self.core.discarded - discarded_before).items():
+            for reason, n in result.discarded.items():
                 self.discard(reason, f"in the frame(s) completed by {what}", n)
-            refused = list(self.core.rejected - refused_before)
-            if refused:  # the sync refused this message itself (one reason per push)
-                raise Rejected(refused[0], what)
+            if result.rejected is not None:  # the sync refused this message itself
+                raise Rejected(result.rejected, what)
 
         return handler
 

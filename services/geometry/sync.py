@@ -116,40 +116,35 @@ class FrameSync:
         self.poses: StampedBuffer[Transform] = StampedBuffer("pose", config.buffer_s)
         self.newest_detections: float | None = None
         self.pending: list[tuple[float, int, Detections]] = []
-        self.rejected: Counter[str] = Counter()  # pushed samples refused (stale stamps)
-        self.discarded: Counter[str] = Counter()  # frames dropped for want of a pose
         self._seq = 0
 
     # input ------------------------------------------------------------------------------------
 
-    def _count(self, reason: str | None) -> bool:
-        """Count a rejection reason; True when the message was accepted."""
-        if reason is not None:
-            self.rejected[reason] += 1
-        return reason is None
+    # Each push returns why it refused the message (``stale_stamp_<stream>``), None when taken.
 
-    def push_lidar(self, scan: LidarScan) -> bool:
-        """Buffer a LiDAR scan; False (and counted) when its stamp is stale."""
-        return self._count(self.lidar.push(scan.stamp, scan))
+    def push_lidar(self, scan: LidarScan) -> str | None:
+        """Buffer a LiDAR scan; the rejection reason when its stamp is stale, else None."""
+        return self.lidar.push(scan.stamp, scan)
 
-    def push_depth(self, depth: DepthImage) -> bool:
-        """Buffer a depth image; False (and counted) when its stamp is stale."""
-        return self._count(self.depth.push(depth.stamp, depth))
+    def push_depth(self, depth: DepthImage) -> str | None:
+        """Buffer a depth image; the rejection reason when its stamp is stale, else None."""
+        return self.depth.push(depth.stamp, depth)
 
-    def push_pose(self, pose: Pose) -> bool:
-        """Buffer a base_link pose in the map; False (and counted) when its stamp is stale."""
-        return self._count(self.poses.push(pose.stamp, pose.pose))
+    def push_pose(self, pose: Pose) -> str | None:
+        """Buffer a base_link pose in the map; the rejection reason when stale, else None."""
+        return self.poses.push(pose.stamp, pose.pose)
 
-    def push_detections(self, detections: Detections) -> bool:
-        """Queue a detection frame; it leaves through ``pop_due`` once due."""
+    def push_detections(self, detections: Detections) -> str | None:
+        """Queue a detection frame (it leaves through ``pop_due`` once due); the rejection
+        reason when its stamp is stale, else None."""
         t = detections.stamp
         newest = self.newest_detections
         if newest is not None and t < newest - self.config.buffer_s - STAMP_EPS_S:
-            return self._count("stale_stamp_detections")
+            return "stale_stamp_detections"
         self.newest_detections = t if newest is None else max(newest, t)
         bisect.insort(self.pending, (t, self._seq, detections))  # (t, seq) is unique
         self._seq += 1
-        return True
+        return None
 
     # lookups ----------------------------------------------------------------------------------
 
@@ -208,8 +203,10 @@ class FrameSync:
 
     # output -----------------------------------------------------------------------------------
 
-    def pop_due(self) -> list[SyncedFrame]:
-        """Frames that are ready or expired, oldest first; frames without a pose are dropped."""
+    def pop_due(self, discarded: Counter[str] | None = None) -> list[SyncedFrame]:
+        """Frames that are ready or expired, oldest first; frames without a pose are dropped
+        (counted in ``discarded`` as ``no_pose``)."""
+        discarded = Counter() if discarded is None else discarded
         out: list[SyncedFrame] = []
         newest_any = self._newest_any()
         while self.pending:
@@ -229,18 +226,20 @@ class FrameSync:
             self.pending.pop(0)
             pose = self.pose_at(t) if status != "missing" else None
             if pose is None:
-                self.discarded["no_pose"] += 1
+                discarded["no_pose"] += 1
                 continue
             out.append(self._take(det, pose, expired=not ready))
         return out
 
-    def flush(self) -> list[SyncedFrame]:
-        """Every pending frame, processed with what exists (end of a stream or a replay)."""
+    def flush(self, discarded: Counter[str] | None = None) -> list[SyncedFrame]:
+        """Every pending frame, processed with what exists (end of a stream or a replay); frames
+        without a pose are dropped (counted in ``discarded`` as ``no_pose``)."""
+        discarded = Counter() if discarded is None else discarded
         out: list[SyncedFrame] = []
         for t, _, det in self.pending:
             pose = self.pose_at(t)
             if pose is None:
-                self.discarded["no_pose"] += 1
+                discarded["no_pose"] += 1
                 continue
             out.append(self._take(det, pose, expired=True))
         self.pending.clear()

@@ -165,6 +165,14 @@ def test_geometry(synthetic, captured):
             assert obs.image_seq == det.image_seq
             assert not obs.observations[0].admitted  # the emptied mask
             assert any(o.admitted for o in obs.observations[1:])
+            # what the core discards comes back with its result and the node counts it: a later
+            # frame with no pose after it expires when a scan 1 s later arrives (no_pose)
+            later = next(d for d in dets if d.stamp > det.stamp + 0.5)
+            await h.put(K.detections, later)
+            await h.put(K.lidar, next(g for g in frames if g.stamp > later.stamp + 1.0).lidar)
+            c = h.node.counters
+            assert c["discarded.no_pose"] == 1 and c["discarded"] == 2
+            assert len(h.out[K.observations]) == 1
 
     asyncio.run(go())
 

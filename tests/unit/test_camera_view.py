@@ -125,10 +125,10 @@ def test_geometry_core_takes_the_pose_synced_at_the_frame_stamp():
     core = GeometryCore(GeometryConfig())
     then = CameraView(x_m=1.141421, y_m=-2.858579, yaw_rad=-math.pi / 4)  # 3 m to its -y side
     core.push_pose(Pose(stamp=1.5, frame_id="map", pose=Transform.from_xy_yaw(0, 0, 0)))
-    assert core.push_detections(_detections(then)) == []
+    assert core.push_detections(_detections(then)).observations == []
     out = core.push_pose(
         Pose(stamp=2.5, frame_id="map", pose=Transform.from_xy_yaw(2, 0, math.pi / 2))
-    )
+    ).observations
     assert len(out) == 1
     assert out[0].view_change.heading_rad == pytest.approx(math.pi / 2)
     assert out[0].view_change.distance_m == pytest.approx(3.0, abs=1e-6)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from navpatch.services.geometry.config import GeometryConfig
-from navpatch.services.geometry.core import GeometryCore, observe
+from navpatch.services.geometry.core import GeometryCore, GeometryResult, observe
 from navpatch.services.geometry.regions import remove_region
 from navpatch.shared.codec import decode, encode
 from navpatch.shared.messages import (
@@ -223,18 +223,34 @@ def test_observation_set_survives_the_codec():
 
 def test_core_emits_when_the_frame_is_complete():
     core = GeometryCore(CFG)
-    assert core.push_pose(Pose(stamp=0.98, frame_id="map", pose=ROBOT)) == []
-    assert core.push_detections(detections(detection())) == []
-    assert core.push_lidar(lidar()) == []
-    assert core.push_depth(depth()) == []
-    (out,) = core.push_pose(Pose(stamp=1.02, frame_id="map", pose=ROBOT))
+    nothing = GeometryResult()
+    assert core.push_pose(Pose(stamp=0.98, frame_id="map", pose=ROBOT)) == nothing
+    assert core.push_detections(detections(detection())) == nothing
+    assert core.push_lidar(lidar()) == nothing
+    assert core.push_depth(depth()) == nothing
+    done = core.push_pose(Pose(stamp=1.02, frame_id="map", pose=ROBOT))
+    (out,) = done.observations
+    assert done.rejected is None and done.discarded == {}
     assert out.observations[0].admitted and out.robot_xy == pytest.approx((1.01, 2.013))
     assert core.counts["frames"] == 1 and core.counts["admitted"] == 1
-    # a frame that never gets a pose is dropped once it expires, and counted
-    assert core.push_detections(detections(detection(), t=5.0)) == []
-    assert core.push_lidar(lidar(t=5.6)) == []
-    assert core.discarded["no_pose"] == 1
-    assert core.flush() == []
+    # a frame that never gets a pose is dropped once it expires, and returned as discarded
+    assert core.push_detections(detections(detection(), t=5.0)) == nothing
+    assert core.push_lidar(lidar(t=5.6)) == GeometryResult(discarded=Counter(no_pose=1))
+    assert core.flush() == nothing
+
+
+def test_core_returns_what_it_refuses_and_discards():
+    core = GeometryCore(CFG)
+    assert core.push_lidar(lidar(t=10.0)).rejected is None
+    stale = core.push_lidar(lidar(t=7.9))  # 2.1 s older than the newest: outside buffer_s
+    assert stale == GeometryResult(rejected="stale_stamp_lidar")
+    assert core.push_detections(detections(detection(), t=10.0)).rejected is None
+    assert core.push_detections(detections(detection(), t=7.9)).rejected == (
+        "stale_stamp_detections"
+    )
+    # the frame at 10 s has no pose: flushed, it is discarded, not processed
+    assert core.flush() == GeometryResult(discarded=Counter(no_pose=1))
+    assert core.counts["frames"] == 0
 
 
 @pytest.mark.parametrize("action", [Action.ADD, Action.REMOVE, Action.EXTEND])

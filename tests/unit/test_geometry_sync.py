@@ -2,6 +2,7 @@
 
 import itertools
 import math
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -58,16 +59,17 @@ def dets(t, n=1, seq=0):
     )
 
 
-def push(sync: FrameSync, msg):
-    """Push any message to its stream, then return the frames that became due."""
+def push(sync: FrameSync, msg, discarded: Counter[str] | None = None):
+    """Push any message to its stream, then return the frames that became due (frames dropped
+    on the way counted in ``discarded``)."""
     pushers = {
         Pose: sync.push_pose,
         LidarScan: sync.push_lidar,
         DepthImage: sync.push_depth,
         Detections: sync.push_detections,
     }
-    pushers[type(msg)](msg)
-    return sync.pop_due()
+    assert pushers[type(msg)](msg) is None
+    return sync.pop_due(discarded)
 
 
 def test_pose_interpolated_halfway():
@@ -157,18 +159,21 @@ def test_expiry_processes_with_what_exists():
 
 def test_expired_without_pose_is_dropped_and_counted():
     s = FrameSync(GeometryConfig())
+    dropped: Counter[str] = Counter()
     push(s, dets(1.0))
-    assert push(s, lidar(1.0)) == [] and push(s, depth(1.0)) == []
-    assert push(s, lidar(1.6)) == []  # expired, but no pose: dropped
-    assert s.discarded["no_pose"] == 1 and not s.pending
+    assert push(s, lidar(1.0), dropped) == [] and push(s, depth(1.0), dropped) == []
+    assert dropped == {}
+    assert push(s, lidar(1.6), dropped) == []  # expired, but no pose: dropped
+    assert dropped == {"no_pose": 1} and not s.pending
 
 
 def test_missing_pose_is_dropped_at_once():
     s = FrameSync(GeometryConfig(pose_max_gap_s=0.1))
+    dropped: Counter[str] = Counter()
     push(s, pose(0.0))
     push(s, dets(1.0, n=0))
-    assert push(s, pose(2.0)) == []  # gap 2 s > 0.1 s and no pose within 50 ms of 1.0
-    assert s.discarded["no_pose"] == 1 and not s.pending
+    assert push(s, pose(2.0), dropped) == []  # gap 2 s > 0.1 s and no pose within 50 ms of 1.0
+    assert dropped == {"no_pose": 1} and not s.pending
 
 
 def test_empty_detections_need_only_the_pose():
@@ -193,14 +198,14 @@ def test_frames_leave_in_stamp_order():
 
 def test_stale_stamps_are_rejected_late_ones_inserted():
     s = FrameSync(GeometryConfig())
-    assert s.push_lidar(lidar(10.0))
-    assert s.push_lidar(lidar(9.0))  # 1 s late: within the 2 s buffer, inserted in order
+    assert s.push_lidar(lidar(10.0)) is None
+    assert s.push_lidar(lidar(9.0)) is None  # 1 s late: within the 2 s buffer, inserted in order
     assert s.lidar.stamps == [9.0, 10.0]
-    assert not s.push_lidar(lidar(7.9))  # 2.1 s older than the newest
-    assert s.rejected["stale_stamp_lidar"] == 1
-    assert s.push_detections(dets(5.0))
-    assert not s.push_detections(dets(2.9))
-    assert s.rejected["stale_stamp_detections"] == 1
+    assert s.push_lidar(lidar(7.9)) == "stale_stamp_lidar"  # 2.1 s older than the newest
+    assert s.lidar.stamps == [9.0, 10.0]
+    assert s.push_detections(dets(5.0)) is None
+    assert s.push_detections(dets(2.9)) == "stale_stamp_detections"
+    assert len(s.pending) == 1
 
 
 def test_buffer_is_trimmed_to_buffer_s():
