@@ -11,8 +11,10 @@ from __future__ import annotations
 import json
 import logging
 import os
+from collections.abc import Mapping
+from contextvars import ContextVar
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
@@ -41,10 +43,18 @@ class ServiceSettings(BaseModel):
     log_level: str = "INFO"
 
 
+_FILE_DATA: ContextVar[Mapping[str, Any] | None] = ContextVar("navpatch_file", default=None)
+"""The configuration file's content while ``load_settings`` builds the settings from it: set and
+reset around that one construction, so it is never left behind and two loads in two threads or
+tasks do not see each other's file (None: no file, as for ``NavPatchSettings()`` built directly)."""
+
+
 class _YamlSource(PydanticBaseSettingsSource):
-    def __init__(self, settings_cls: type[BaseSettings], data: dict[str, Any]):
+    """The configuration file's mapping, as the source below the environment."""
+
+    def __init__(self, settings_cls: type[BaseSettings], data: Mapping[str, Any]):
         super().__init__(settings_cls)
-        self.data = data
+        self.data = dict(data)
 
     def get_field_value(self, field, field_name):  # unused: __call__ returns the whole map
         return self.data.get(field_name), field_name, False
@@ -57,7 +67,6 @@ class NavPatchSettings(BaseSettings):
     model_config = SettingsConfigDict(
         env_prefix="NAVPATCH_", env_nested_delimiter="__", extra="forbid"
     )
-    _yaml_data: ClassVar[dict[str, Any]] = {}
 
     robot_id: str = "robot0"
     zenoh: ZenohSettings = Field(default_factory=ZenohSettings)
@@ -73,7 +82,8 @@ class NavPatchSettings(BaseSettings):
     def settings_customise_sources(
         cls, settings_cls, init_settings, env_settings, dotenv_settings, file_secret_settings
     ):
-        return (init_settings, env_settings, _YamlSource(settings_cls, cls._yaml_data))
+        # highest first: keyword arguments, the environment, the file (load_settings'), defaults
+        return (init_settings, env_settings, _YamlSource(settings_cls, _FILE_DATA.get() or {}))
 
 
 def load_settings(path: str | Path | None = None, **overrides: Any) -> NavPatchSettings:
@@ -85,13 +95,13 @@ def load_settings(path: str | Path | None = None, **overrides: Any) -> NavPatchS
         data = read_yaml(path, what) or {}
         if not isinstance(data, dict):
             raise UserError("a configuration file must hold a mapping", path)
-    NavPatchSettings._yaml_data = data
+    token = _FILE_DATA.set(data)
     try:
         return NavPatchSettings(**overrides)
     except ValidationError as exc:
         raise _config_error(exc, path, data, overrides) from None
     finally:
-        NavPatchSettings._yaml_data = {}
+        _FILE_DATA.reset(token)
 
 
 def _config_error(exc: ValidationError, path, data: dict, overrides: dict) -> UserError:

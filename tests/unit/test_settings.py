@@ -1,11 +1,13 @@
 """Settings: SPEC defaults, YAML file, environment precedence, unknown keys refused."""
 
 import json
+import os
+from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
 from navpatch.errors import UserError
-from navpatch.settings import effective_config, load_settings
+from navpatch.settings import NavPatchSettings, effective_config, load_settings
 
 
 def test_defaults_are_specs_numbers():
@@ -39,6 +41,29 @@ def test_yaml_then_environment(tmp_path, monkeypatch):
     assert s.patches.strategy == "temporal-only" and s.patches.lifetime_s == 12
     assert s.zenoh.connect == ["tcp/127.0.0.1:9000"]
     assert json.loads(effective_config(s))["patches"]["strategy"] == "temporal-only"
+
+
+def test_the_file_reaches_only_its_own_load(tmp_path, monkeypatch):
+    """The file's content goes to the one construction load_settings makes: not to a load beside
+    it in another thread, not to a later one, not even after an error."""
+    for key in [k for k in os.environ if k.startswith("NAVPATCH_")]:
+        monkeypatch.delenv(key)
+    files = {}
+    for n in range(8):
+        files[n] = tmp_path / f"c{n}.yaml"
+        files[n].write_text(f"robot_id: r{n}\npatches:\n  lifetime_s: {n + 1}\n")
+    with ThreadPoolExecutor(8) as pool:
+        loaded = list(pool.map(lambda n: load_settings(files[n]), [*files] * 4))
+    assert [(s.robot_id, s.patches.lifetime_s) for s in loaded] == [
+        (f"r{n}", n + 1) for n in [*files] * 4
+    ]
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("robot_id: r9\npatches:\n  strategy: best\n")
+    with pytest.raises(UserError):
+        load_settings(bad)
+    assert load_settings().robot_id == "robot0" and NavPatchSettings().robot_id == "robot0"
+    # the keyword arguments stay above the file
+    assert load_settings(files[3], robot_id="kw").robot_id == "kw"
 
 
 def test_unknown_keys_and_bad_values_are_errors(tmp_path):
