@@ -26,8 +26,8 @@ import cv2
 import numpy as np
 import yaml
 
+from navpatch.lockstep import Recording, run_inproc, run_over_zenoh
 from navpatch.picture import costmap_picture
-from navpatch.pipeline import Recording, run_inproc, run_over_zenoh
 from navpatch.progress import frame_bar
 from navpatch.services.fusion.static_map import write_map
 from navpatch.settings import NavPatchSettings, load_settings
@@ -244,7 +244,7 @@ class _BagFeed:
     async def _feed(self, bus) -> Recording:
         from rich.progress import Progress
 
-        from navpatch.pipeline import Driver
+        from navpatch.lockstep import Driver
         from navpatch.services.bridge.ros.bag import read_bag
         from navpatch.services.bridge.ros.ingest import IngestError
         from navpatch.shared.bus import InprocBus

@@ -28,8 +28,8 @@ def captured(synthetic):
     import asyncio
     from collections import defaultdict
 
+    from navpatch.lockstep import Driver
     from navpatch.nodes import SERVICES, build_node
-    from navpatch.pipeline import Driver
     from navpatch.shared.bus import InprocBus
     from navpatch.shared.keys import Keys
 

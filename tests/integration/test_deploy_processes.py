@@ -36,7 +36,7 @@ from deploy_helpers import (
 from testkit import reader
 
 from navpatch.launcher import free_port
-from navpatch.pipeline import Driver
+from navpatch.lockstep import Driver
 from navpatch.replay import prepare
 from navpatch.shared.keys import Keys
 from navpatch.shared.zenoh_bus import ZenohBus, ZenohSettings

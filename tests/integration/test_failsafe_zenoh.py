@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from navpatch.launcher import Launcher
-from navpatch.pipeline import Driver, run_inproc
+from navpatch.lockstep import Driver, run_inproc
 from navpatch.shared.keys import Keys
 from navpatch.shared.zenoh_bus import ZenohBus
 

@@ -17,7 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from navpatch.launcher import Launcher
-from navpatch.pipeline import Driver
+from navpatch.lockstep import Driver
 from navpatch.shared.codec import decode
 from navpatch.shared.keys import Keys
 from navpatch.shared.messages import Heartbeat

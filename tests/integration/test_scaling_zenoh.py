@@ -7,7 +7,7 @@ import asyncio
 import pytest
 
 from navpatch.launcher import Launcher
-from navpatch.pipeline import Driver
+from navpatch.lockstep import Driver
 from navpatch.shared.codec import decode
 from navpatch.shared.keys import Keys
 from navpatch.shared.messages import Heartbeat

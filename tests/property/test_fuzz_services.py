@@ -24,8 +24,8 @@ from fuzzing import hostile
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from navpatch.lockstep import Driver
 from navpatch.nodes import SERVICES, build_node
-from navpatch.pipeline import Driver
 from navpatch.shared.bus import InprocBus
 from navpatch.shared.keys import Keys
 

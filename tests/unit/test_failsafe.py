@@ -201,8 +201,8 @@ def test_patch_node_restarts_from_its_snapshot_and_republishes(captured, tmp_pat
 def run_muted(settings, frames, muted: str, from_stamp: float):
     """The in-process pipeline, with service ``muted`` deaf from ``from_stamp`` on (as if dead:
     its subscriptions take nothing more)."""
+    from navpatch.lockstep import Driver
     from navpatch.nodes import SERVICES, build_node
-    from navpatch.pipeline import Driver
 
     async def go():
         bus = InprocBus()
