@@ -27,7 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from navpatch.shared.messages import Costmap, LidarScan, PatchSet
+from navpatch.shared.grid import Region
+from navpatch.shared.messages import Costmap, LidarScan, PatchSet, RegionMsg
 from navpatch.shared.schemas import Action
 from navpatch.shared.service import Rejected
 
@@ -64,6 +65,8 @@ class FusionSchedule:
         self._scans: list[_Scan] = []
         self._applied: PatchSet | None = None
         self._applied_failsafe = False
+        self._applied_key: tuple | None = None
+        self._regions: dict[tuple, Region] = {}  # decoded regions of the applied set, by key
         self.counters: Counter[str] = Counter()
 
     # inputs --------------------------------------------------------------------------------
@@ -147,6 +150,12 @@ class FusionSchedule:
             self.counters["scans_integrated"] += 1
 
     def _apply_patches(self, tick: float, failsafe: bool) -> None:
+        """Apply the newest set stamped <= ``tick``.
+
+        The patch service publishes a new set per processed frame, nearly always with the same
+        patches: a set whose patches (action and cells) equal the applied ones changes nothing,
+        and a region already decoded is not decoded again (measured: 100 regions took 15 ms a
+        tick at 2000 x 2000, ``bench_fusion``)."""
         i = bisect.bisect_right([s.stamp for s in self._sets], tick + 1e-9) - 1
         current = self._sets[i] if i >= 0 else None
         if i > 0:
@@ -156,6 +165,18 @@ class FusionSchedule:
         patches = [] if current is None or not self.core.config.apply_patches else current.patches
         if failsafe:
             patches = [p for p in patches if p.action is not Action.REMOVE and p.expires_at > tick]
-        self.core.set_patches([(p.action, p.region.to_region()) for p in patches])
-        self.counters["remove_applied"] = sum(p.action is Action.REMOVE for p in patches)
+        keys = [_region_key(p.region) for p in patches]
+        applied_key = tuple(zip([p.action for p in patches], keys, strict=True))
         self._applied, self._applied_failsafe = current, failsafe
+        self.counters["remove_applied"] = sum(p.action is Action.REMOVE for p in patches)
+        if applied_key == self._applied_key:
+            return
+        pairs = list(zip(keys, patches, strict=True))
+        regions = {k: self._regions.get(k) or p.region.to_region() for k, p in pairs}
+        self.core.set_patches([(p.action, regions[k]) for k, p in pairs])
+        self._regions, self._applied_key = regions, applied_key
+
+
+def _region_key(msg: RegionMsg) -> tuple:
+    """A region message's cells as a hashable key (its lattice box and its index bytes)."""
+    return (msg.resolution_m, msg.i0, msg.j0, msg.width, msg.height, msg.indices.tobytes())
