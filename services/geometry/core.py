@@ -38,10 +38,10 @@ from navpatch.shared.view import view_change, view_of
 
 from .cluster import Clusters, euclidean_clusters_many
 from .config import GeometryConfig
+from .observations import Support, instance_message
 from .points import ProjectedPoints, depth_candidates, project_lidar, transform_points
 from .quality import admit, border_counts, modality_quality
 from .regions import add_region, extend_region, ground_xy, mean_xy, off_floor, remove_region
-from .report import Support, instance_message
 from .sync import FrameSync, SyncedFrame
 
 POINT_RANGE_LIMIT_M = 1.0e4

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from navpatch.services.geometry.observations import _RegionMessages
 from navpatch.services.geometry.points import depth_candidates, transform_points
 from navpatch.services.geometry.regions import (
     add_region,
@@ -16,7 +17,6 @@ from navpatch.services.geometry.regions import (
     mean_xy,
     rectangle_region,
 )
-from navpatch.services.geometry.report import _RegionMessages
 from navpatch.shared import grid
 from navpatch.shared.grid import Region, cell_keys, raster_keys, sorted_unique
 from navpatch.shared.messages import RegionMsg
