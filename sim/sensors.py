@@ -1,13 +1,14 @@
 """Simulated sensors that cast through ``SimWorld``: a D435-like RGB-D camera, a MID-360-like
 LiDAR and a localizer with small pose noise.
 
-Conventions and mounting are those of ``navpatch.synthetic.sensors``: the camera's optical frame
-is z forward, x right, y down; pixel (c, r) spans u in [c, c+1), so its ray goes through
-u = c + 0.5; cx = W/2, cy = H/2; depth is z-depth in float32 metres, 0 where invalid. The camera
-sits level at the robot front (0.35, 0, 0.45) m, the LiDAR level on top at (0.2, 0, 0.6) m with
-beams from 7 degrees below to 52 degrees above horizontal, all around. That lowest beam is the
-physics SPEC asks to keep: at distance d it passes 0.6 - d tan(7 deg) above the floor, so a 2 cm
-cable is never seen by the LiDAR, while the camera's depth sees it.
+The camera is the synthetic world's (``shared.camera.PinholeCamera``): optical frame z forward, x
+right, y down; pixel (c, r) spans u in [c, c+1), so its ray goes through u = c + 0.5;
+cx = W/2, cy = H/2; depth is z-depth in float32 metres, 0 where invalid. It casts in float64 (the
+synthetic caster in float32) and cuts depth at 10 m (the synthetic one at 6 m). It sits level at
+the robot front (0.35, 0, 0.45) m, the LiDAR level on top at (0.2, 0, 0.6) m with beams from 7
+degrees below to 52 degrees above horizontal, all around. That lowest beam is the physics SPEC asks
+to keep: at distance d it passes 0.6 - d tan(7 deg) above the floor, so a 2 cm cable is never seen
+by the LiDAR, while the camera's depth sees it.
 
 Noise models (all drawn from the caller's ``rng``, so a seeded run repeats exactly):
 * depth: Gaussian, sigma = ``depth_noise_k`` z^2, k = 0.005 /m by default, i.e. 2 cm (1 %) at
@@ -27,7 +28,7 @@ from functools import cached_property
 
 import numpy as np
 
-from navpatch.shared.camera import intrinsics_from_fov, level_mount, pixel_rays
+from navpatch.shared.camera import PinholeCamera
 from navpatch.shared.messages import DepthImage, LidarScan, Pose, RgbImage
 from navpatch.shared.schemas import Intrinsics, Transform
 from navpatch.synthetic.sensors import GOLDEN_ANGLE
@@ -45,6 +46,8 @@ from .world import SimWorld
 MISS_RGB = (228, 228, 232)
 """Colour of a camera ray that hits nothing (above the walls of a room without a ceiling)."""
 PHI = (math.sqrt(5.0) - 1.0) / 2.0
+PINHOLE = PinholeCamera()
+"""The default camera, one instance: its rays are computed once for every trial of a process."""
 
 
 @dataclass(eq=False)
@@ -55,17 +58,13 @@ class SimCamera:
     (a robot holding still); the depth noise is drawn afresh for every frame."""
 
     world: SimWorld
-    width: int = 424
-    height: int = 240
-    hfov_deg: float = 87.0
-    vfov_deg: float = 58.0
-    mount_xyz: tuple[float, float, float] = (0.35, 0.0, 0.45)
+    pinhole: PinholeCamera = PINHOLE
+    """Size, fields of view and mount: the synthetic world's camera (``shared.camera``)."""
     min_depth_m: float = 0.17
     max_depth_m: float = 10.0
     depth_noise_k: float = 0.005
     invalid_fraction: float = 0.005
     rate_hz: float = 6.0
-    frame_id: str = "camera_color_optical_frame"
     _seq: int = field(default=0, init=False, repr=False)
     shade: bool = True
     """False: RGB in flat geom colours, unlit (for runs whose detector reads the ray-hit ids,
@@ -79,25 +78,14 @@ class SimCamera:
     _bias_s: float = field(default=0.0, init=False, repr=False)
     _previous: tuple | None = field(default=None, init=False, repr=False)
 
-    @cached_property
+    @property
     def intrinsics(self) -> Intrinsics:
-        return intrinsics_from_fov(self.width, self.height, self.hfov_deg, self.vfov_deg)
+        return self.pinhole.intrinsics
 
-    @cached_property
+    @property
     def extrinsic(self) -> Transform:
         """Optical frame pose in base_link."""
-        return level_mount(self.mount_xyz)
-
-    @cached_property
-    def rays(self) -> np.ndarray:
-        """(H*W, 3) optical-frame rays (x/z, y/z, 1) through the pixel centres: a ray's
-        parameter is its z-depth."""
-        return pixel_rays(self.intrinsics)
-
-    @cached_property
-    def ray_norms(self) -> np.ndarray:
-        """Length of each ray: range = z-depth x norm (rotation keeps it)."""
-        return np.sqrt(np.einsum("ij,ij->i", self.rays, self.rays))
+        return self.pinhole.extrinsic
 
     def capture(
         self, robot_pose: Transform, stamp: float, rng: np.random.Generator, seq: int | None = None
@@ -107,17 +95,17 @@ class SimCamera:
         mount = self.extrinsic.matrix()
         if self.errors is not None:
             robot_pose, mount = self._physical(robot_pose, stamp, rng)
-        cam = robot_pose.matrix() @ mount
+        cam = self.pinhole.pose_in_map(robot_pose.matrix(), mount)
         cached = self._last_cast
         if cached is not None and np.array_equal(cached[0], cam):
             _, dirs, hits, rgb = cached  # the scene is static: the same pose sees the same hits
         else:
-            dirs = rotate(self.rays, cam[:3, :3])
+            dirs = rotate(self.pinhole.rays, cam[:3, :3])
             hits = self.world.cast(cam[:3, 3], dirs, with_normals=self.shade, cutoff_m=100.0)
             rgb = None
         z = hits.dist
         valid = hits.hit & (z >= self.min_depth_m) & (z <= self.max_depth_m)
-        shape = (self.height, self.width)
+        shape = (self.pinhole.height, self.pinhole.width)
         if self.errors is None:
             noisy = depth_noise(z, valid, self.depth_noise_k, rng)
             valid &= rng.random(z.shape) >= self.invalid_fraction
@@ -136,7 +124,7 @@ class SimCamera:
         instances = (hits.object_index + 1).astype(np.int32).reshape(shape)
         if seq is None:
             seq, self._seq = self._seq, self._seq + 1
-        common = dict(stamp=stamp, frame_id=self.frame_id, intrinsics=self.intrinsics)
+        common = dict(stamp=stamp, frame_id=self.pinhole.frame_id, intrinsics=self.intrinsics)
         return (
             RgbImage(**common, seq=seq, extrinsic=self.extrinsic, image=rgb),
             DepthImage(**common, extrinsic=self.extrinsic, depth_m=depth),
@@ -175,7 +163,7 @@ class SimCamera:
 
     def _shade(self, hits, dirs: np.ndarray) -> np.ndarray:
         """Geom colour x (ambient + headlight Lambert + overhead Lambert) / (1 + 0.03 range)."""
-        norm = self.ray_norms
+        norm = self.pinhole.ray_norms
         cos_head = np.abs(np.einsum("ij,ij->i", hits.normal, dirs)) / norm
         overhead = np.clip(hits.normal[:, 2], 0.0, 1.0)
         rng_m = np.where(hits.hit, hits.dist * norm, 0.0)

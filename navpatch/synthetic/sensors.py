@@ -1,13 +1,13 @@
 """Synthetic sensors: a D435-like RGB-D camera and a MID-360-like LiDAR, both ray casters.
 
-The camera casts one ray per pixel through the pinhole model of SPEC's conventions (optical frame
-z forward, x right, y down; ``u = fx x / z + cx``) and returns aligned z-depth (float32 metres, 0
-where invalid), the instance id image and a shaded RGB image. The LiDAR casts a fixed number of
-rays in a band from 7 degrees below to 52 degrees above horizontal, all around; its lowest beam is
-what makes a 2 cm floor cable invisible to it at any useful range, the physics NavPatch relies on.
-The pattern is a golden-angle spiral, uniform over the band's solid angle, turned by an irrational
-angle every scan so that consecutive scans cover different directions, as a non-repetitive
-scanner does. Both sensors take the robot's base pose in the map as a 4x4 matrix.
+The camera casts one ray per pixel through the shared pinhole model (``shared.camera``: optical
+frame z forward, x right, y down; ``u = fx x / z + cx``) and returns aligned z-depth (float32
+metres, 0 where invalid), the instance id image and a shaded RGB image. The LiDAR casts a fixed
+number of rays in a band from 7 degrees below to 52 degrees above horizontal, all around; its
+lowest beam is what makes a 2 cm floor cable invisible to it at any useful range, the physics
+NavPatch relies on. The pattern is a golden-angle spiral, uniform over the band's solid angle,
+turned by an irrational angle every scan so that consecutive scans cover different directions, as a
+non-repetitive scanner does. Both sensors take the robot's base pose in the map as a 4x4 matrix.
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ from functools import cached_property
 
 import numpy as np
 
-from navpatch.shared.camera import intrinsics_from_fov, level_mount, pixel_rays
-from navpatch.shared.schemas import Intrinsics, Transform
+from navpatch.shared.camera import PinholeCamera
+from navpatch.shared.schemas import Transform
 
 from .world import ROOM, Snapshot
 
@@ -42,40 +42,21 @@ class CameraView:
 
 
 @dataclass(frozen=True)
-class Camera:
-    """A level RGB-D camera at the robot front (D435-like field of view, 424 x 240)."""
+class Camera(PinholeCamera):
+    """The shared D435-like pinhole camera (``PinholeCamera``: 424 x 240, level at the robot
+    front) as the synthetic world's ray caster, with depth cut at ``max_depth_m``."""
 
-    width: int = 424
-    height: int = 240
-    hfov_deg: float = 87.0
-    vfov_deg: float = 58.0
-    mount_xyz: tuple[float, float, float] = (0.35, 0.0, 0.45)
     max_depth_m: float = 6.0
-    frame_id: str = "camera_color_optical_frame"
-
-    @cached_property
-    def intrinsics(self) -> Intrinsics:
-        """Pixel (c, r) spans u in [c, c+1), v in [r, r+1) (the geometry stage's convention); the
-        optical axis passes through the image centre."""
-        return intrinsics_from_fov(self.width, self.height, self.hfov_deg, self.vfov_deg)
-
-    @cached_property
-    def extrinsic(self) -> Transform:
-        """Optical frame pose in base_link."""
-        return level_mount(self.mount_xyz)
 
     @cached_property
     def _rays(self) -> np.ndarray:
-        """(3, H*W) float32 optical-frame rays (x/z, y/z, 1), rows of components: a ray's
-        parameter is its z-depth."""
-        return np.ascontiguousarray(pixel_rays(self.intrinsics).T, dtype=np.float32)
+        """(3, H*W) float32 ``rays``, rows of components: this caster works in float32 (the
+        simulator's in float64), so its directions and norms are its own roundings."""
+        return np.ascontiguousarray(self.rays.T, dtype=np.float32)
 
     @cached_property
     def _ray_norms(self) -> np.ndarray:
         return np.sqrt((self._rays.astype(np.float64) ** 2).sum(axis=0)).astype(np.float32)
-
-    def pose_in_map(self, base_in_map: np.ndarray) -> np.ndarray:
-        return base_in_map @ self.extrinsic.matrix()
 
     def render(
         self,

@@ -1,9 +1,12 @@
-"""The shared pinhole model: intrinsics from the field of view, pixel-centre rays, the mount."""
+"""The shared pinhole model: intrinsics from the field of view, pixel-centre rays, the mount, and
+the two simulated cameras built on it."""
 
 import numpy as np
 import pytest
 
-from navpatch.shared.camera import intrinsics_from_fov, level_mount, pixel_rays
+from navpatch.shared.camera import PinholeCamera, intrinsics_from_fov, level_mount, pixel_rays
+from navpatch.sim.sensors import SimCamera
+from navpatch.synthetic.sensors import Camera
 
 
 def test_d435_like_intrinsics_by_hand():
@@ -28,3 +31,24 @@ def test_level_mount_looks_along_base_x():
     np.testing.assert_allclose(m[:3, :3] @ [0, 0, 1], [1, 0, 0], atol=1e-12)  # optical z -> +x
     np.testing.assert_allclose(m[:3, :3] @ [0, 1, 0], [0, 0, -1], atol=1e-12)  # optical y -> down
     np.testing.assert_allclose(m[:3, 3], [0.35, 0.0, 0.45])
+
+
+def test_both_simulated_cameras_are_the_shared_pinhole():
+    model = PinholeCamera()
+    synthetic, sim = Camera(), SimCamera(world=None)
+    assert isinstance(synthetic, PinholeCamera) and sim.pinhole == model
+    assert synthetic.intrinsics == sim.intrinsics == model.intrinsics
+    assert synthetic.extrinsic == sim.extrinsic == model.extrinsic
+    # the synthetic caster's float32 rays round the shared float64 ones
+    np.testing.assert_array_equal(synthetic._rays, model.rays.T.astype(np.float32))
+    assert not model.rays.flags.writeable and not model.ray_norms.flags.writeable
+
+
+def test_pose_in_map_composes_base_and_mount():
+    cam = PinholeCamera(mount_xyz=(0.35, 0.0, 0.45))
+    base = np.eye(4)
+    base[:3, 3] = (2.0, 1.0, 0.0)  # robot at (2, 1) facing +x: the camera 0.35 m ahead, 0.45 up
+    np.testing.assert_allclose(cam.pose_in_map(base)[:3, 3], [2.35, 1.0, 0.45])
+    shifted = cam.extrinsic.matrix().copy()
+    shifted[0, 3] += 0.01  # a mount 1 cm off its calibration
+    np.testing.assert_allclose(cam.pose_in_map(base, shifted)[:3, 3], [2.36, 1.0, 0.45])
