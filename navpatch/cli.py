@@ -123,7 +123,7 @@ def up(
     """Start a router and the profile's services, each its own process; Ctrl-C stops them all."""
     from navpatch.launcher import PROFILES, Launcher, ServiceDied, StartCancelled
     from navpatch.lifecycle import default_log_dir
-    from navpatch.perception import check, perception_overrides, to_env
+    from navpatch.perception_mode import check, perception_overrides, to_env
     from navpatch.settings import load_settings
 
     profile, perception, strategy = plain(profile), plain(perception), plain(strategy)

@@ -220,7 +220,7 @@ def test_ctrl_c_exits_130(tmp_path: Path):
 def test_choices_match_their_sources():
     from navpatch.launcher import PROFILES
     from navpatch.options import Perception, Profile, Strategy
-    from navpatch.perception import PERCEPTION
+    from navpatch.perception_mode import PERCEPTION
     from navpatch.services.patches.config import STRATEGY_NAMES
 
     assert [p.value for p in Profile] == list(PROFILES)

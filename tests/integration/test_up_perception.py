@@ -20,7 +20,7 @@ from typer.testing import CliRunner
 
 from navpatch.cli import app
 from navpatch.launcher import PROFILES, free_port
-from navpatch.perception import check, perception_overrides, to_env
+from navpatch.perception_mode import check, perception_overrides, to_env
 from navpatch.settings import load_settings
 
 pytestmark = pytest.mark.integration
