@@ -1,4 +1,4 @@
-# Error models of the simulated perception (navpatch.sim.perception), one reason per value.
+# Error models of the simulated perception (navpatch.sim.backends), one reason per value.
 #
 # STATUS: see calibration.status and calibration.record below: once calibrated, the two free
 # parameters hold the values the protocol chose; every other value is as reasoned before any run

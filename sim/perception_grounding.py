@@ -1,6 +1,6 @@
 """The simulated grounding backend (GroundingDINO + SAM 2.1 as the paper's errors describe them).
 
-See ``navpatch.sim.perception`` for what it models; it shares that module's backend base (truth
+See ``navpatch.sim.backends`` for what it models; it shares that module's backend base (truth
 source, parameters, seeded generator, shared state). Registered as ``sim`` on import.
 """
 
@@ -15,6 +15,7 @@ import numpy as np
 from navpatch.services.grounding.backend import GroundingBackend, register_grounding_backend
 from navpatch.shared.messages import Detection, Mask, Proposal, RgbImage
 
+from .backends import SimBackendOptions, _key, _SimBackend
 from .error_formulas import (
     bleed_mask,
     confusable_pairs,
@@ -25,7 +26,6 @@ from .error_formulas import (
     recall_probability,
 )
 from .error_models import backend_rng
-from .perception import SimBackendOptions, _key, _SimBackend
 from .truth import FrameTruth, ObjectTruth, PerceptionState
 
 

@@ -187,7 +187,7 @@ class InprocPipeline:
 
 class SimLauncher(Launcher):
     """The launcher, with the vlm and grounding processes importing the sim backends first: a
-    service builds its backend by registered name, and only ``navpatch.sim.perception`` registers
+    service builds its backend by registered name, and only ``navpatch.sim.backends`` registers
     "sim", which the stock ``python -m navpatch.services.<name>`` never imports."""
 
     def spawn(self, name: str, worker: str = "0") -> None:
@@ -196,7 +196,7 @@ class SimLauncher(Launcher):
         env = {**os.environ, **self.extra_env, "NAVPATCH_ROBOT_ID": self.robot_id}
         env |= {"NAVPATCH_ZENOH__MODE": "client"}
         env["NAVPATCH_ZENOH__CONNECT"] = json.dumps([self.endpoint])
-        entry = "import navpatch.sim.perception; import navpatch.runtime as r; "
+        entry = "import navpatch.sim.backends; import navpatch.runtime as r; "
         entry += f"r.main_from_argv({name!r})"
         cmd = [sys.executable, "-c", entry, "--worker", worker, "--config", str(self.config_path)]
         self.popen(name, worker, cmd, env)  # bound to this launcher like the stock services

@@ -48,13 +48,13 @@ from navpatch.shared.keys import Keys
 from navpatch.shared.schemas import Transform
 from navpatch.shared.view import camera_view
 
-from . import perception  # noqa: F401 - registers the "sim" backends
+from . import backends  # noqa: F401 - registers the "sim" backends
+from .backends import ZENOH_TRUTH
 from .collision import ShapeSet, check
 from .error_models import load_error_models
 from .follower import NavigationController, NavStatus
 from .layout import load_layout
 from .metrics import GroundTruthObject, TrialRecord
-from .perception import ZENOH_TRUTH
 from .pipelines import PIPELINES, Due
 from .robot import Robot
 from .sensors import SimCamera, SimLidar, SimLocalizer

@@ -1,6 +1,6 @@
 """Ground truth of one camera frame, as the simulator knows it, for the simulated perception.
 
-The simulated VLM and grounding backends (``navpatch.sim.perception``) do not look at pixels:
+The simulated VLM and grounding backends (``navpatch.sim.backends``) do not look at pixels:
 they read what the ray caster hit. For each RGB frame the simulator provides a ``FrameTruth``:
 the instance image (0 background, ``k`` = object index + 1), the aligned depth image (used to let
 a mask bleed realistically into background at similar or farther depth), the camera yaw (to

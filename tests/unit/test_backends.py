@@ -50,7 +50,7 @@ def test_option_defaults_are_the_constructors_defaults():
     expected = {**scenario, **defaults(scripted_grounding)}
     expected |= defaults(synthetic_grounding)
     assert ground == expected
-    from navpatch.sim.perception import SimBackendOptions, SimVlmBackend
+    from navpatch.sim.backends import SimBackendOptions, SimVlmBackend
 
     sim = SimBackendOptions(truth="t").model_dump()
     assert {k: v for k, v in sim.items() if k != "truth"} == defaults(
@@ -105,9 +105,9 @@ def test_checking_options_imports_neither_torch_nor_the_openai_client_nor_the_si
         "import sys\n"
         "from navpatch.settings import load_settings\n"
         "load_settings(vlm={'backend': 'openai'}, grounding={'backend': 'gdino_sam2'})\n"
-        "print(*(m in sys.modules for m in ('torch', 'openai', 'navpatch.sim.perception')))\n"
+        "print(*(m in sys.modules for m in ('torch', 'openai', 'navpatch.sim.backends')))\n"
         "load_settings(vlm={'backend': 'sim', 'backend_options': {'truth': 't'}})\n"
-        "print('navpatch.sim.perception' in sys.modules, 'mujoco' in sys.modules)\n"
+        "print('navpatch.sim.backends' in sys.modules, 'mujoco' in sys.modules)\n"
     )
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert run.stdout.split() == ["False", "False", "False", "True", "False"]

@@ -11,6 +11,7 @@ from testkit import quiet_error_models
 
 from navpatch.shared.messages import Proposal, RgbImage
 from navpatch.shared.schemas import Action, ExtendMode, ExtentLevel, Intrinsics, Transform
+from navpatch.sim.backends import SimGroundingBackend
 from navpatch.sim.camera_errors import (
     draw_mount_error,
     pose_at_offset,
@@ -19,7 +20,6 @@ from navpatch.sim.camera_errors import (
 from navpatch.sim.error_formulas import confusable_pairs, confusion_rate
 from navpatch.sim.error_models import load_error_models
 from navpatch.sim.layout import load_layout
-from navpatch.sim.perception import SimGroundingBackend
 from navpatch.sim.sensors import SimCamera
 from navpatch.sim.truth import AnswerRecord, FrameTruth, ObjectTruth, PerceptionState, TruthStore
 from navpatch.sim.world import SimWorld
@@ -215,7 +215,7 @@ def test_pose_at_offset_by_hand():
 def test_the_vlm_sees_a_thin_object_by_its_length():
     """A cable across the floor is a 1 px line: too small by area (400 px), named once it is
     ``min_visible_length_px`` long (here 60 px at the reference resolution)."""
-    from navpatch.sim.perception import SimVlmBackend
+    from navpatch.sim.backends import SimVlmBackend
 
     cable = ObjectTruth(2, "floor cable", "black cable", Action.ADD, distance_m=3.0)
     p = params(

@@ -63,7 +63,7 @@ def test_the_layers_hold(tmp_path):
         # a service starting from the CLI instead of the runtime
         ("services/vlm/__main__.py", "import navpatch.cli", "navpatch.services.vlm.__main__ ->"),
         # the production node factory loading the simulator's backends
-        ("nodes.py", "import navpatch.sim.perception", "navpatch.nodes -> navpatch.sim"),
+        ("nodes.py", "import navpatch.sim.backends", "navpatch.nodes -> navpatch.sim"),
         # a service reading the test world, the scripted backends included (no exception left)
         ("services/grounding/core.py", "import navpatch.synthetic", "navpatch.services.grounding"),
         (

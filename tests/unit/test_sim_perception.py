@@ -17,6 +17,7 @@ from testkit import quiet_error_models
 from navpatch.shared.backends import ensure_backend_registered
 from navpatch.shared.messages import Proposal, RgbImage
 from navpatch.shared.schemas import Action, ExtendMode, ExtentLevel, Intrinsics, Transform
+from navpatch.sim.backends import SimGroundingBackend, SimVlmBackend
 from navpatch.sim.error_formulas import (
     bleed_mask,
     ellipse_mask,
@@ -24,7 +25,6 @@ from navpatch.sim.error_formulas import (
     recall_probability,
 )
 from navpatch.sim.error_models import DEFAULT_PATH, backend_rng, load_error_models, trial_seed
-from navpatch.sim.perception import SimGroundingBackend, SimVlmBackend
 from navpatch.sim.truth import (
     AnswerRecord,
     FrameTruth,
