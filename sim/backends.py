@@ -16,7 +16,8 @@ draw their errors from ``error_models.yaml`` with a seeded generator each:
   SAM-like masks bleed into adjacent pixels at similar or farther depth and are cut at the image
   border. The latency (around 131 ms) is reported in ``last_latency_s`` and in the shared state.
 
-Both are registered under ``sim`` when this module is imported (the trial runner imports it).
+Both are registered under ``sim`` when this module is imported (the trial runner imports it); the
+grounding backend lives in ``navpatch.sim.grounding_backend``, imported at the end of this one.
 With ``truth="zenoh"`` (services as separate processes) a backend opens its own
 ``ZenohTruthSource`` (``navpatch.sim.truth_link``, options in ``link``) and closes it in
 ``close()``; the VLM's answer records then reach the grounding's state over that link.
@@ -211,5 +212,5 @@ class SimVlmBackend(_SimBackend, VlmBackend):
 
 
 # the grounding half registers itself on import; importing this module gives both backends
-from . import perception_grounding  # noqa: E402, F401
-from .perception_grounding import SimGroundingBackend  # noqa: E402, F401
+from . import grounding_backend  # noqa: E402, F401
+from .grounding_backend import SimGroundingBackend  # noqa: E402, F401
