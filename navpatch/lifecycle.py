@@ -150,15 +150,17 @@ async def watch_router(
     lost_s: float,
     on_lost: Callable[[], None],
     period_s: float = 0.5,
+    clock: Callable[[], float] = time.monotonic,
 ) -> None:
-    """Call ``on_lost()`` once ``has_router()`` has been false for ``lost_s`` seconds."""
+    """Call ``on_lost()`` once ``has_router()`` has been false for ``lost_s`` seconds of
+    ``clock``, polling every ``period_s``."""
     lost_since: float | None = None
     while True:
         await asyncio.sleep(period_s)
         if has_router():
             lost_since = None
             continue
-        now = time.monotonic()
+        now = clock()
         lost_since = now if lost_since is None else lost_since
         if now - lost_since >= lost_s:
             on_lost()

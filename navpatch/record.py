@@ -27,6 +27,7 @@ import contextlib
 import logging
 import time
 from collections import Counter
+from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -141,17 +142,23 @@ class McapRecorder:
         self.close()
 
 
-async def open_bus(zenoh_settings, wait_s: float = 0.0, stop: asyncio.Event | None = None):
-    """A Zenoh bus, retrying for up to ``wait_s`` while no router answers yet (so ``record`` can
-    start before the ``replay`` or ``up`` it records); ``stop`` set ends the wait at once."""
+async def open_bus(
+    zenoh_settings,
+    wait_s: float = 0.0,
+    stop: asyncio.Event | None = None,
+    clock: Callable[[], float] = time.monotonic,
+):
+    """A Zenoh bus, retrying for up to ``wait_s`` of ``clock`` while no router answers yet (so
+    ``record`` can start before the ``replay`` or ``up`` it records); ``stop`` set ends the wait
+    at once."""
     from navpatch.shared.zenoh_bus import ZenohBus
 
-    deadline = time.monotonic() + wait_s
+    deadline = clock() + wait_s
     while True:
         try:
             return ZenohBus(zenoh_settings)
         except Exception:  # zenoh.ZError: nothing listens at the endpoint (yet)
-            if time.monotonic() >= deadline or (stop is not None and stop.is_set()):
+            if clock() >= deadline or (stop is not None and stop.is_set()):
                 raise
             await asyncio.sleep(0.25)
 

@@ -2,7 +2,7 @@
 the default log folder."""
 
 import asyncio
-import time
+import contextlib
 
 from navpatch.lifecycle import default_log_dir, last_error_line, watch_router
 
@@ -50,32 +50,34 @@ def test_default_log_dir_is_under_the_state_folder(monkeypatch, tmp_path):
     assert path.name.startswith("up-19700101T000000Z-")
 
 
-def run_watch(pattern, lost_s: float, period_s: float = 0.01, until_s: float = 0.5):
-    """Feed ``watch_router`` a router that is there per ``pattern(t)``; when it gave up."""
-    t0 = time.monotonic()
-    called = []
+class _Enough(Exception):
+    """Ends a watch that has run for the time a test asked."""
 
-    async def go():
-        task = asyncio.create_task(
-            watch_router(
-                lambda: pattern(time.monotonic() - t0),
-                lost_s,
-                lambda: called.append(time.monotonic() - t0),
-                period_s,
-            )
-        )
-        await asyncio.sleep(until_s)
-        task.cancel()
 
-    asyncio.run(go())
+def run_watch(pattern, lost_s: float, step_s: float = 0.125, until_s: float = 4.0):
+    """Feed ``watch_router`` a router that is there per ``pattern(t)``, polled every ``step_s``
+    of a fake clock (no real waiting) until ``until_s``; the clock times it gave up at."""
+    polls, called = [0], []
+
+    def now() -> float:
+        return polls[0] * step_s  # steps of 1/8 s: exact, so the times compare exactly
+
+    def has_router() -> bool:
+        polls[0] += 1
+        if now() > until_s:
+            raise _Enough
+        return pattern(now())
+
+    with contextlib.suppress(_Enough):
+        asyncio.run(watch_router(has_router, lost_s, lambda: called.append(now()), 0.0, now))
     return called
 
 
 def test_a_short_cut_is_ridden_out():
-    assert run_watch(lambda t: not (0.1 < t < 0.2), lost_s=0.25) == []
+    assert run_watch(lambda t: not (1.0 <= t < 2.0), lost_s=2.5) == []
 
 
 def test_a_router_gone_for_good_ends_the_service_once():
-    called = run_watch(lambda t: t < 0.1, lost_s=0.15, until_s=1.0)
-    assert len(called) == 1
-    assert 0.25 <= called[0] < 0.8  # gone at 0.1 s, given up 0.15 s later (10 ms polls)
+    # gone from 1.0 s on, given up 1.5 s later, at the first poll that reaches it
+    assert run_watch(lambda t: t < 1.0, lost_s=1.5) == [2.5]
+    assert run_watch(lambda t: t < 1.0, lost_s=1.45) == [2.5]

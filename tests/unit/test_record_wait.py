@@ -18,10 +18,12 @@ def nobody() -> ZenohSettings:
 
 
 def test_wait_gives_up_at_the_deadline():
-    t0 = time.monotonic()
+    # the clock reads: the start (deadline 0.6), then once after each failed attempt: one retry
+    # at 0.59, none once it reads the deadline; a read beyond these would end the iterator
+    ticks = iter([0.0, 0.59, 0.6])
     with pytest.raises(Exception, match="connect"):
-        asyncio.run(open_bus(nobody(), wait_s=0.6))
-    assert 0.5 < time.monotonic() - t0 < 5
+        asyncio.run(open_bus(nobody(), wait_s=0.6, clock=lambda: next(ticks)))
+    assert next(ticks, None) is None
 
 
 def test_stop_ends_the_wait():
