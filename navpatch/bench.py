@@ -85,8 +85,10 @@ def _stamped(msg, stamp: float, **extra):
 
 async def _measure(bus: Bus, keys: Keys, frame, trials: int, settle) -> list[float]:
     pose, lidar, depth, dets = frame
-    pubs = {k: bus.publisher(k, reliable=True) for k in (keys.pose, keys.lidar, keys.depth)}
-    det_pub = bus.publisher(keys.detections, reliable=True)
+    pubs = {
+        k: bus.publisher(k, block_on_congestion=True) for k in (keys.pose, keys.lidar, keys.depth)
+    }
+    det_pub = bus.publisher(keys.detections, block_on_congestion=True)
     commits: list[tuple[float, float]] = []  # (event stamp, receive time)
     done: dict[int, asyncio.Event] = {}
     expected: dict[int, int] = {}  # COMMITs a frame's PatchSet shows (committed at its stamp)

@@ -90,8 +90,11 @@ async def run_faults(
     bus.subscribe(keys.costmap, tap(Costmap, rec.costmaps), capacity=100_000)
     bus.subscribe(keys.patch_set, tap(PatchSet, rec.patch_sets), capacity=100_000)
     bus.subscribe(keys.all_heartbeats, tap(Heartbeat, rec.beats), capacity=100_000)
-    pubs = {n: bus.publisher(getattr(keys, n), reliable=True) for n in ("pose", "lidar", "depth")}
-    pubs["rgb"] = bus.publisher(keys.rgb, reliable=True)
+    pubs = {
+        n: bus.publisher(getattr(keys, n), block_on_congestion=True)
+        for n in ("pose", "lidar", "depth")
+    }
+    pubs["rgb"] = bus.publisher(keys.rgb, block_on_congestion=True)
     try:
         await asyncio.sleep(0.5)
         t0[0] = time.monotonic() - frames[0].stamp / speed

@@ -115,10 +115,10 @@ class Driver:
     def __init__(self, bus: Bus, keys: Keys, settings: NavPatchSettings):
         self.bus = bus
         self.pub = {
-            "pose": bus.publisher(keys.pose, reliable=True),
-            "lidar": bus.publisher(keys.lidar, reliable=True),
-            "depth": bus.publisher(keys.depth, reliable=True),
-            "rgb": bus.publisher(keys.rgb, reliable=True),
+            "pose": bus.publisher(keys.pose, block_on_congestion=True),
+            "lidar": bus.publisher(keys.lidar, block_on_congestion=True),
+            "depth": bus.publisher(keys.depth, block_on_congestion=True),
+            "rgb": bus.publisher(keys.rgb, block_on_congestion=True),
         }
         self.recorder = Recorder(bus, keys)
         # the VLM's own trigger (navpatch-plus: the view trigger), fed the view the VLM node sees

@@ -1,12 +1,13 @@
 """The asyncio message bus every service runs on, and its in-process implementation.
 
-A service sees three things: ``publisher(key, reliable=...)`` to put payloads, ``subscribe(key,
-handler, capacity=..., latest_only=...)`` to receive them, and ``declare_token(key)`` to say it
-is alive. Each subscription owns an ``Inbox``: a bounded drop-oldest buffer that counts what it
-drops, drained by one task that awaits the handler item by item. An expensive consumer asks for
-``latest_only`` (capacity 1) so that a slow frame never builds a queue; an ``accept`` predicate
-filters payloads before they reach the inbox (a grounding worker keeps only its share of frames,
-so that another worker's frame never pushes its own out of a latest-only inbox).
+A service sees three things: ``publisher(key, block_on_congestion=...)`` to put payloads,
+``subscribe(key, handler, capacity=..., latest_only=...)`` to receive them, and
+``declare_token(key)`` to say it is alive. Each subscription owns an ``Inbox``: a bounded
+drop-oldest buffer that counts what it drops, drained by one task that awaits the handler item by
+item. An expensive consumer asks for ``latest_only`` (capacity 1) so that a slow frame never builds
+a queue; an ``accept`` predicate filters payloads before they reach the inbox (a grounding worker
+keeps only its share of frames, so that another worker's frame never pushes its own out of a
+latest-only inbox).
 
 ``InprocBus`` delivers within one event loop, with exactly the same semantics, so the whole
 pipeline runs in one process for tests and benchmarks on the same stage code; ``ZenohBus`` (in
@@ -119,8 +120,9 @@ class Bus(ABC):
         self.subscriptions: list[Subscription] = []
 
     @abstractmethod
-    def publisher(self, key: str, *, reliable: bool = False) -> Publisher:
-        """A publisher; ``reliable`` asks for BLOCK congestion control (maps, patch events)."""
+    def publisher(self, key: str, *, block_on_congestion: bool = False) -> Publisher:
+        """A publisher; ``block_on_congestion`` asks for BLOCK congestion control (maps, patch
+        events), otherwise DROP."""
 
     def subscribe(
         self,
@@ -205,7 +207,7 @@ class InprocBus(Bus):
         self.published = 0
         self._watchers: list[tuple[str, Callable[[str, bool], None]]] = []
 
-    def publisher(self, key: str, *, reliable: bool = False) -> Publisher:
+    def publisher(self, key: str, *, block_on_congestion: bool = False) -> Publisher:
         return _InprocPublisher(self, key)
 
     def _attach(self, sub: Subscription) -> None:

@@ -1,15 +1,14 @@
 """The thin shell every stage node is built on: validated input, counters, heartbeat, liveness.
 
 A node subclasses ``Service``, declares its inputs with ``self.on(key, Schema, handler)`` and its
-outputs with ``self.output(key, reliable=...)``. Every payload is decoded and validated here; a
-payload that fails, or that the stage core refuses with a ``Rejected`` error, is logged with its
-reason, counted under ``rejected`` and ``rejected.<reason>``, and the service keeps running. A
+outputs with ``self.output(key, block_on_congestion=...)``. Every payload is decoded and validated
+here; a payload that fails, or that the stage core refuses with a ``Rejected`` error, is logged with
+its reason, counted under ``rejected`` and ``rejected.<reason>``, and the service keeps running. A
 handler bug is logged with its traceback and counted under ``errors``. Every received message is
 either processed or rejected, once. A part of an accepted message that the core cannot use (a
 detection with an empty mask, a frame that never got a pose) is ``discard``-ed: logged and counted
-under ``discarded.<reason>`` without making its message a rejection. Heartbeats publish the
-counters (received, rejected, discarded, dropped, processed, published, errors) and processing
-times.
+under ``discarded.<reason>`` without making its message a rejection. Heartbeats publish the counters
+(received, rejected, discarded, dropped, processed, published, errors) and processing times.
 """
 
 from __future__ import annotations
@@ -94,8 +93,8 @@ class Service:
         raw payloads before the inbox (see ``Bus.subscribe``)."""
         self._inputs.append((key, schema, handler, capacity, latest_only, accept))
 
-    def output(self, key: str, *, reliable: bool = False) -> Output:
-        return Output(self, self.bus.publisher(key, reliable=reliable))
+    def output(self, key: str, *, block_on_congestion: bool = False) -> Output:
+        return Output(self, self.bus.publisher(key, block_on_congestion=block_on_congestion))
 
     def on_topic(
         self,
@@ -115,7 +114,7 @@ class Service:
         """Publish ``topic`` with the congestion control the topic table declares."""
         if self.name not in topic.publishers:
             raise ValueError(f"{self.name} is no publisher of {topic.path} ({topic.publishers})")
-        return self.output(topic.key(self.keys), reliable=topic.reliable)
+        return self.output(topic.key(self.keys), block_on_congestion=topic.block_on_congestion)
 
     # lifecycle -----------------------------------------------------------------------------
 

@@ -2,12 +2,12 @@
 
 A ``Topic`` names its key below ``navpatch/<robot>/`` (``Keys.key``), the message schema carried,
 the services that publish it and whether their publisher blocks under congestion
-(``reliable=True``: a stage output that must not be dropped) or drops (a sensor stream, where the
-newest sample matters), and each subscribing service's inbox (``capacity``, or ``latest_only``:
-keep only the newest message). Nodes declare their inputs and outputs from this table
-(``Service.on_topic``, ``Service.output_topic``); the tests, the routers' access-control rules
-(``deploy/zenoh/*.json5``, checked by ``tests/unit/test_topics.py``) and the documentation's
-topic table are held to it. "sensors" is the robot's sensor drivers (or the bridge's ROS ingest).
+(``block_on_congestion=True``: a stage output that must not be dropped) or drops (a sensor stream,
+where the newest sample matters), and each subscribing service's inbox (``capacity``, or
+``latest_only``: keep only the newest message). Nodes declare their inputs and outputs from this
+table (``Service.on_topic``, ``Service.output_topic``); the tests, the routers' access-control rules
+(``deploy/zenoh/*.json5``, checked by ``tests/unit/test_topics.py``) and the documentation's topic
+table are held to it. "sensors" is the robot's sensor drivers (or the bridge's ROS ingest).
 """
 
 from __future__ import annotations
@@ -49,15 +49,15 @@ class Topic:
     path: str  # below navpatch/<robot>/
     schema: type[Message]
     publishers: tuple[str, ...]
-    reliable: bool
+    block_on_congestion: bool
     subscribers: dict[str, Inbox] = field(default_factory=dict)
 
     def key(self, keys: Keys) -> str:
         return keys.key(*self.path.split("/"))
 
 
-def _t(name, path, schema, publishers, reliable, **subscribers) -> Topic:
-    return Topic(name, path, schema, tuple(publishers), reliable, subscribers)
+def _t(name, path, schema, publishers, block_on_congestion, **subscribers) -> Topic:
+    return Topic(name, path, schema, tuple(publishers), block_on_congestion, subscribers)
 
 
 SENSORS = ("sensors", "bridge")

@@ -2,8 +2,8 @@
 
 * Subscriber callbacks run on Zenoh's threads; each hands its payload into the event loop with
   ``loop.call_soon_threadsafe`` and the subscription's drop-oldest ``Inbox`` takes it there.
-* Publishers use BLOCK congestion control when ``reliable`` (maps, patch events: must arrive) and
-  DROP otherwise (high-rate sensor streams, where the newest sample is what matters).
+* Publishers use BLOCK congestion control when ``block_on_congestion`` (maps, patch events: must
+  arrive) and DROP otherwise (high-rate sensor streams, where the newest sample is what matters).
 * The session is always closed (``close``), or the process hangs at exit.
 * Never fork after opening: services are started as fresh interpreters (see ``launcher``).
 * Credentials: a service names its Zenoh user; the password is read from a file (a Docker
@@ -115,13 +115,17 @@ class ZenohBus(Bus):
         self._entities: list = []
         self._publishers: dict[tuple[str, bool], _ZenohPublisher] = {}
 
-    def publisher(self, key: str, *, reliable: bool = False) -> Publisher:
-        found = self._publishers.get((key, reliable))
+    def publisher(self, key: str, *, block_on_congestion: bool = False) -> Publisher:
+        found = self._publishers.get((key, block_on_congestion))
         if found is None:
-            cc = zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP
+            cc = (
+                zenoh.CongestionControl.BLOCK
+                if block_on_congestion
+                else zenoh.CongestionControl.DROP
+            )
             pub = self.session.declare_publisher(key, congestion_control=cc)
             self._entities.append(pub)
-            found = self._publishers[(key, reliable)] = _ZenohPublisher(pub, key)
+            found = self._publishers[(key, block_on_congestion)] = _ZenohPublisher(pub, key)
         return found
 
     def _attach(self, sub: Subscription) -> None:

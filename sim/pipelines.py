@@ -227,7 +227,9 @@ class ZenohPipeline:
         self.bus.watch_liveliness(ready_key(lp.keys.robot), on_token)
         await self._until(lambda: [r for r in ROLES if r not in roles], "truth links", lp.stop)
         await asyncio.sleep(0.2)  # the driver's own subscriptions reach the router
-        self.truth = TruthPublisher(self.bus.publisher(truth_key(lp.keys.robot), reliable=True))
+        self.truth = TruthPublisher(
+            self.bus.publisher(truth_key(lp.keys.robot), block_on_congestion=True)
+        )
 
     async def _until(self, missing: Callable[[], list[str]], what: str, cancel=None) -> None:
         """Wait until ``missing()`` is empty; fail at once when a service died (and with

@@ -177,7 +177,8 @@ class ClosedLoop:
     async def _loop(self, pipe) -> dict[str, Any]:
         spec, k, tap = self.spec, self.keys, pipe.tap
         pubs = {
-            key: pipe.bus.publisher(key, reliable=True) for key in (k.pose, k.lidar, k.depth, k.rgb)
+            key: pipe.bus.publisher(key, block_on_congestion=True)
+            for key in (k.pose, k.lidar, k.depth, k.rgb)
         }
         # the VLM's own trigger, fed what the VLM node sees (the pose sent with the frame), tells
         # which steps owe a ProposalSet; it also counts the VLM's requests for calls per minute

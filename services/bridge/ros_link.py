@@ -83,7 +83,7 @@ class RosLink(ABC):
 class _InprocPublisher(RosPublisher):
     def __init__(self, bus: Bus, topic: RosTopic, key: str):
         self.topic, self.key = topic, key
-        self._pub = bus.publisher(key, reliable=topic.qos.reliable)
+        self._pub = bus.publisher(key, block_on_congestion=topic.qos.reliable)
 
     def put(self, cdr: bytes) -> None:
         self._pub.put(cdr)

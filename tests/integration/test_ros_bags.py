@@ -168,7 +168,7 @@ def test_navpatch_record_over_zenoh(tmp_path, captured):
             await asyncio.sleep(1.0)  # the subscriptions reach the router
             pubs = {}
             for key, payload in _replay_outputs(captured):
-                pubs.setdefault(key, router.publisher(key, reliable=True)).put(payload)
+                pubs.setdefault(key, router.publisher(key, block_on_congestion=True)).put(payload)
                 await asyncio.sleep(0.002)
             rest = await asyncio.to_thread(proc.communicate, timeout=30)
             return proc.returncode, line + rest[1]

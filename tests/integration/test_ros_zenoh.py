@@ -95,7 +95,7 @@ def test_rmw_zenoh_bridge_process_serves_late_joiners_tokens_and_ingest(tmp_path
         bus.subscribe(K.heartbeat("bridge"), lambda k, p: beats.append(decode(p, Heartbeat)))
         try:
             await asyncio.sleep(0.3)
-            pub = bus.publisher(K.costmap, reliable=True)
+            pub = bus.publisher(K.costmap, block_on_congestion=True)
             for seq, col in enumerate((5, 20, 22)):
                 pub.put(encode(costmap(seq, 1.0 + 0.2 * seq, col)))
                 await asyncio.sleep(0.15)  # latest-only input: one at a time
@@ -224,7 +224,7 @@ def test_ros2dds_keys_over_zenoh_without_tokens():
         node = BridgeNode(client, K, config)
         try:
             await node.start()
-            pub = router.publisher(K.costmap, reliable=True)
+            pub = router.publisher(K.costmap, block_on_congestion=True)
             await asyncio.sleep(0.3)
             pub.put(encode(costmap(0, 1.0, 5)))
             await asyncio.sleep(0.4)
@@ -264,7 +264,7 @@ def test_humble_type_hash_in_keys_and_tokens_and_rmw_zenoh_publisher_qos():
         node = BridgeNode(client, K, config)
         try:
             await node.start()
-            pub = router.publisher(K.costmap, reliable=True)
+            pub = router.publisher(K.costmap, block_on_congestion=True)
             await asyncio.sleep(0.3)
             pub.put(encode(costmap(0, 1.0, 5)))
             for hash_ in ("TypeHashNotSupported", type_hash("nav_msgs/msg/Odometry")):

@@ -40,7 +40,7 @@ def test_garbage_then_good_frames_over_zenoh(synthetic):
         await asyncio.sleep(0.5)
         keys = sorted({k for ks in INPUTS.values() for k in ks})
         for key in keys:
-            pub = bus.publisher(key, reliable=True)
+            pub = bus.publisher(key, block_on_congestion=True)
             for payload in garbage(seed=3, n=5):
                 pub.put(payload)
                 await asyncio.sleep(0.01)  # latest-only inputs would drop a burst

@@ -31,7 +31,7 @@ def test_thousand_messages_arrive_in_order_between_two_sessions():
         router.watch_liveliness("navpatch/test/alive/**", lambda k, a: changes.append((k, a)))
         await asyncio.sleep(0.3)
         client.declare_token("navpatch/test/alive/svc/0")
-        pub = client.publisher("navpatch/test/data", reliable=True)
+        pub = client.publisher("navpatch/test/data", block_on_congestion=True)
         for i in range(1000):
             pub.put(i.to_bytes(4, "little") * 64)  # 256 B each
         await asyncio.wait_for(done.wait(), 10)

@@ -32,10 +32,10 @@ class RecordingBus(InprocBus):
         super().__init__()
         self.outputs: dict[str, bool] = {}
 
-    def publisher(self, key, *, reliable=False):
+    def publisher(self, key, *, block_on_congestion=False):
         if "/health/" not in key:
-            self.outputs[key] = reliable
-        return super().publisher(key, reliable=reliable)
+            self.outputs[key] = block_on_congestion
+        return super().publisher(key, block_on_congestion=block_on_congestion)
 
 
 @pytest.mark.parametrize("service", SERVICES)
@@ -54,7 +54,7 @@ def test_nodes_declare_exactly_the_tables_edges(service):
     ours = K.key("")  # the bridge also publishes ROS 2 topics and, with ROS ingest, sensors
     outputs = {k: v for k, v in bus.outputs.items() if k.startswith(ours) and k not in sensors}
     assert outputs == {
-        table[n].key(K): table[n].reliable
+        table[n].key(K): table[n].block_on_congestion
         for n in outputs_of(service)
         if not table[n].path.startswith("sensors/")
     }
