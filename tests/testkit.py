@@ -1,9 +1,12 @@
-"""Small builders the tests share: a patch set of one-cell patches, a stderr line reader."""
+"""Small builders the tests share: a patch set of one-cell patches, a stderr line reader, waits
+for a condition (a Zenoh bus's publishers matched) with a deadline instead of fixed sleeps."""
 
 from __future__ import annotations
 
+import asyncio
 import queue
 import threading
+import time
 
 import numpy as np
 
@@ -60,3 +63,27 @@ def quiet_error_models(reference_px: int, **values):
         "grounding.recall.correlation_time_s": 0.0,
     }
     return load_error_models().with_values(base | values)
+
+
+async def until(condition, timeout_s: float = 10.0, what: str = "the condition") -> None:
+    """Return as soon as ``condition()`` holds, polling every 10 ms; fail after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, f"{what} not within {timeout_s} s"
+        await asyncio.sleep(0.01)
+
+
+async def matched(session, keys, timeout_s: float = 10.0) -> None:
+    """Wait until a publisher of the Zenoh ``session`` on each of ``keys`` has a matching
+    subscriber (zenoh's matching status: the services' subscriptions have reached it), instead
+    of sleeping for discovery."""
+    probes = {key: session.declare_publisher(key) for key in keys}
+    try:
+        await until(
+            lambda: all(p.matching_status.matching for p in probes.values()),
+            timeout_s,
+            f"subscribers for {[k for k, p in probes.items() if not p.matching_status.matching]}",
+        )
+    finally:
+        for p in probes.values():
+            p.undeclare()

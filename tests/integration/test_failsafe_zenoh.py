@@ -6,6 +6,7 @@ import asyncio
 
 import numpy as np
 import pytest
+from testkit import matched
 
 from navpatch.launcher import Launcher
 from navpatch.lockstep import Driver, run_inproc
@@ -30,7 +31,7 @@ def test_patch_service_restart_loses_nothing(synthetic, tmp_path):
         bus = ZenohBus(up.client_settings())
         try:
             driver = Driver(bus, K, settings)
-            await asyncio.sleep(0.3)
+            await matched(bus.session, [K.pose, K.lidar, K.depth, K.rgb])
             await driver.run(frames[:KILL_AT])
             committed = [e for e in driver.recorder.rec.events if e.kind.value == "COMMIT"]
             up.kill("patches")  # SIGKILL: no chance to write anything more

@@ -15,6 +15,7 @@ import pytest
 from fuzzing import hostile
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from testkit import matched
 
 from navpatch.launcher import Launcher
 from navpatch.lockstep import Driver
@@ -56,7 +57,7 @@ def test_hostile_payloads_over_zenoh(synthetic, captured):
         bus.subscribe(K.all_heartbeats, lambda k, p: on_beat(beats, p), capacity=10_000)
         try:
             driver = Driver(bus, K, cfg)
-            await asyncio.sleep(0.3)
+            await matched(bus.session, [K.pose, K.lidar, K.depth, K.rgb])
             await driver.run(frames[:WARM], timeout_s=30.0)
             pubs = {k: bus.session.declare_publisher(k) for k in INPUTS}
 
