@@ -1,5 +1,7 @@
 """``navpatch bench grounding``: per-frame latency of GroundingDINO + SAM 2.1 for 1, 4, 8 phrases.
 
+Over 300 lines because inputs, timing, reference checks and report are one measurement.
+
 The frames are the synthetic scenario's RGB frames, resized to the benchmark's image size (640 x
 480 by default, the paper's RealSense colour stream). For each phrase count (``phrase_counts``,
 default 1, 4, 8) the prompt holds that many VLM phrases (the scenario's four, then four more) and

@@ -1,4 +1,7 @@
-"""The ``navpatch`` command line: run a service, bring the graph up, replay, benchmark."""
+"""The ``navpatch`` command line: run a service, bring the graph up, replay, benchmark.
+
+Over 300 lines because typer declares each option inline: ``up`` and ``replay`` are the bulk.
+"""
 
 from __future__ import annotations
 
@@ -24,7 +27,7 @@ HELP_NAMES = {"help_option_names": ["-h", "--help"]}  # -h too, on every command
 app = App(
     no_args_is_help=True,
     add_completion=False,
-    help=__doc__,
+    help=__doc__.split("\n\n", 1)[0],  # the summary line, not the length note
     pretty_exceptions_enable=False,
     context_settings=HELP_NAMES,
 )

@@ -1,5 +1,7 @@
 """``navpatch up``: every service as its own process on loopback, around an in-process router.
 
+Over 300 lines because ``Launcher`` is one supervisor whose steps share its children.
+
 The launcher opens a Zenoh router session in its own process (no zenohd binary needed), then
 starts each service as a fresh interpreter (``python -m navpatch.services.<name>``: never a fork
 of a process holding a session) connected to it as a client. It waits for every service's

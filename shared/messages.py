@@ -1,5 +1,7 @@
 """The versioned message schemas of the NavPatch graph, one class per edge.
 
+Over 300 lines because it is the one table of the graph's wire schemas, a class per edge.
+
 Sensors in (``RgbImage``, ``DepthImage``, ``LidarScan``, ``Pose``), then one message per stage:
 ``ProposalSet`` (vlm), ``Detections`` (grounding), ``ObservationSet`` (geometry), ``PatchEvent``
 and ``PatchSet`` (patches), ``Costmap`` (fusion), ``OccupancyGrid`` (bridge), and the

@@ -1,5 +1,7 @@
 """Layout files of the simulated evaluation: their schema, the loader, the shipped layouts.
 
+Over 300 lines because the layout file's schema (a model per section) is one document.
+
 A layout is one YAML file (``sim/layouts/*.yaml``, documented in ``sim/layouts/README.md``): a
 walled room with inner walls and plain obstacles (what the static map holds), the annotated
 objects NavPatch must correct (category, detection phrase, pose, parts, colour, the action it

@@ -1,5 +1,7 @@
 """Global planner: a minimum-cost grid path on the corrected costmap, in configuration space.
 
+Over 300 lines because ``GlobalPlanner``'s search, corridor and escape share one cost map.
+
 The paper plans with Hybrid A* on a 0.05 m costmap inflated only 0.05 m (SPEC), with the
 footprint checked by the planner. We approximate with ``skimage.graph.MCP_Geometric`` (Dijkstra
 on the 8-connected grid, diagonal steps weighted by their length) on a traversal-cost array:

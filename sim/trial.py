@@ -1,5 +1,7 @@
 """One closed-loop trial: the simulated robot in lockstep with the NavPatch pipeline.
 
+Over 300 lines because ``ClosedLoop`` is one stepping loop whose parts share its state.
+
 The sim clock advances in control steps of ``control_dt_s``. Each step publishes a LiDAR scan
 when one is due (10 Hz), the localized pose and a camera frame when one is due (6 Hz, its ground
 truth first, for the simulated perception); the pipeline then settles, the navigation controller

@@ -1,5 +1,7 @@
 """The synthetic scenario: one room, three NavPatch objects, a scripted drive, every sensor.
 
+Over 300 lines because the world, drive and sensors are tuned together to SPEC's numbers.
+
 What it is for: ``navpatch replay --synthetic`` runs the whole pipeline on it, so the scenario is
 built to make SPEC's numbers produce every kind of patch event within about half a minute:
 

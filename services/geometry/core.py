@@ -1,5 +1,7 @@
 """The geometry stage's pure core: detections + LiDAR + depth + pose -> observations in the map.
 
+Over 300 lines because ``observe`` keeps SPEC's order in one place; its steps are modules.
+
 ``observe`` does the work of one synchronised frame, in SPEC's order: per detection, mask ->
 candidates per modality; then the clusters of every candidate set of the frame in one pass
 (camera frame, distances to the camera; one pass because the voxel search costs mostly its fixed
