@@ -65,6 +65,17 @@ def quiet_error_models(reference_px: int, **values):
     return load_error_models().with_values(base | values)
 
 
+def poll(condition, timeout_s: float, period_s: float = 0.01) -> bool:
+    """Whether ``condition()`` holds within ``timeout_s`` (checked every ``period_s``): True as
+    soon as it does, False at the deadline, for a test that must also see it never hold."""
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(period_s)
+    return True
+
+
 async def until(condition, timeout_s: float = 10.0, what: str = "the condition") -> None:
     """Return as soon as ``condition()`` holds, polling every 10 ms; fail after ``timeout_s``."""
     deadline = time.monotonic() + timeout_s

@@ -10,6 +10,7 @@ import time
 import pytest
 import zenoh
 from deploy_helpers import load_compose, make_certs, make_secrets, router_for
+from testkit import poll
 
 from navpatch.launcher import free_port
 from navpatch.shared.keys import Keys
@@ -48,15 +49,20 @@ def client(net, user, password=None, router="robot") -> zenoh.Session:
 
 
 def delivered(net, publisher, key, router="robot", watch_at="robot") -> bool:
-    """Whether a put on ``key`` by an open session reaches a monitor's subscriber."""
+    """Whether a put on ``key`` by an open session reaches a monitor's subscriber. The puts start
+    once the publisher's session sees the subscriber (zenoh's matching status), or after 0.5 s
+    where it never does; the answer is yes at the first sample, no 0.5 s after the last put."""
     got = []
     with client(net, "monitor", router=watch_at) as mon:
         sub = mon.declare_subscriber(key, lambda s: got.append(s.payload.to_bytes()))
-        time.sleep(0.5)
+        probe = publisher.declare_publisher(key)
+        poll(lambda: probe.matching_status.matching, 0.5)
         for _ in range(3):
             publisher.put(key, b"x")
-            time.sleep(0.1)
-        time.sleep(0.5)
+            if poll(lambda: got, 0.1):
+                break
+        poll(lambda: got, 0.5)
+        probe.undeclare()
         sub.undeclare()
     return bool(got)
 
