@@ -1,7 +1,10 @@
 """The deployment files against what reads them: the compose files against the Compose
 Specification's JSON schema (vendored in tests/data/), every Zenoh configuration they name,
 the routers' entry point run against a stand-in zenohd, and the secret and certificate scripts'
-output. The access rules are tested on real routers (tests/integration/test_acl_zenoh.py)."""
+output. The access rules are tested on real routers (tests/integration/test_acl_zenoh.py).
+
+Over 300 lines because each deployment file is checked against what reads it.
+"""
 
 import copy
 import importlib.metadata

@@ -1,5 +1,7 @@
 """Fusion stage on tiny grids: static map reading, obstacle layer, overlay rules, inflation.
 
+Over 300 lines because each overlay rule has its own hand-worked grid.
+
 Every expected value below is worked out by hand in the comment beside it.
 """
 

@@ -1,5 +1,7 @@
 """The gdino_sam2 backend on tiny random GroundingDINO and SAM 2.1 models built from configs.
 
+Over 300 lines because the tiny models' setup is shared by every backend check.
+
 The models are written to a temporary folder as downloaded weights would be and loaded through
 the backend's own local-folder path. Where a test needs known outputs, a forward hook replaces
 the model's logits (or mask logits) with hand-made ones; everything else runs the real code.

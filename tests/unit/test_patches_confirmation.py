@@ -1,5 +1,7 @@
 """Confirmation from agreeing samples, truncated views and REMOVE unions (issue 9, rules 2-4).
 
+Over 300 lines because each confirmation rule gets its own hand-worked sequences.
+
 Regions are blocks of 0.05 m cells (``box(i0, j0, w, h)``); ``R`` is a 10 x 10 block, i 0..9.
 Numbers in the comments are worked by hand from the defaults: window 1.5 s, spacing 0.20 s,
 E_min 1.0, cell support 0.5 * E, replace at 0.20 m / 50 % / IoU 0.35; agreement is IoU > 0 or a

@@ -1,5 +1,7 @@
 """The four patch-update strategies through ``PatchCore``, on scripted observation sequences.
 
+Over 300 lines because each strategy runs the same scripted sequences, worked by hand.
+
 Regions are blocks of 0.05 m cells; ``R`` is a 10 x 10 block (0.5 m square). Numbers in the
 comments are worked by hand from SPEC.md's defaults: window 1.5 s, spacing 0.20 s, E_min 1.0,
 cell support 0.5 * E, replace at 0.20 m / 50 % / IoU 0.35, lifetime 20 s.

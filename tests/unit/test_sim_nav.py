@@ -1,5 +1,7 @@
 """Simulated navigation: contact geometry, kinematic robot, global planner, follower, controller.
 
+Over 300 lines because contact, robot, planner and follower share these hand-worked scenes.
+
 Expected values are worked out by hand in the comments; the closed loops run robot.step at 20 Hz.
 """
 

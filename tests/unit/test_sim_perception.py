@@ -1,5 +1,7 @@
 """The simulated perception: its error rates match their parameters, and it is reproducible.
 
+Over 300 lines because each error rate gets its own statistical check.
+
 Rates are checked over many draws against the parameter within 3 binomial (or Poisson) standard
 deviations; the frames are small and the reference resolution is set to their size, so the pixel
 areas in a test are the areas of the error-model file.

@@ -1,5 +1,7 @@
 """The synthetic world, sensors and scenario, pinned to hand-computed geometry.
 
+Over 300 lines because each sensor and ray cast is pinned to hand-computed geometry.
+
 Ray casting is checked against hits worked out by hand (a box face, a miss, the floor seen from a
 known height and angle, a cylinder, a turned box); the sensors against the physics the paper
 relies on (the LiDAR's lowest beam passes over a 2 cm cable that depth sees); the scenario against

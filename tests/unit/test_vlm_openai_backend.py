@@ -1,5 +1,7 @@
 """The openai backend with the real ``openai`` client against a loopback chat-completions server.
 
+Over 300 lines because the loopback server's replies and requests are checked case by case.
+
 The server (stdlib ``http.server`` in a thread, on 127.0.0.1) answers from a queue of scripted
 replies and records every request, so each test checks both what the backend made of an answer
 and what it sent: model, image, response format, thinking switch, prompt. Budgets are short so
