@@ -3,6 +3,7 @@
 import asyncio
 
 import pytest
+from testkit import matched, until
 
 from navpatch.launcher import free_port
 from navpatch.shared.zenoh_bus import ZenohBus, ZenohSettings
@@ -29,14 +30,14 @@ def test_thousand_messages_arrive_in_order_between_two_sessions():
 
         router.subscribe("navpatch/test/**", on, capacity=2000)
         router.watch_liveliness("navpatch/test/alive/**", lambda k, a: changes.append((k, a)))
-        await asyncio.sleep(0.3)
         client.declare_token("navpatch/test/alive/svc/0")
         pub = client.publisher("navpatch/test/data", block_on_congestion=True)
+        await matched(client.session, ["navpatch/test/data"])  # the router's subscriber
         for i in range(1000):
             pub.put(i.to_bytes(4, "little") * 64)  # 256 B each
         await asyncio.wait_for(done.wait(), 10)
         await client.close()
-        await asyncio.sleep(0.3)
+        await until(lambda: ("navpatch/test/alive/svc/0", False) in changes, 5, "the token gone")
         await router.close()
         return got, changes
 
