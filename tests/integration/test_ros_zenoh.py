@@ -24,6 +24,7 @@ import pytest
 import yaml
 import zenoh
 import zenoh.ext
+from testkit import matched
 
 from navpatch.launcher import Launcher, free_port
 from navpatch.services.bridge.config import BridgeConfig, RosConfig
@@ -94,8 +95,8 @@ def test_rmw_zenoh_bridge_process_serves_late_joiners_tokens_and_ingest(tmp_path
             bus.subscribe(key, lambda k, p: got.setdefault(k, []).append(p), capacity=100)
         bus.subscribe(K.heartbeat("bridge"), lambda k, p: beats.append(decode(p, Heartbeat)))
         try:
-            await asyncio.sleep(0.3)
             pub = bus.publisher(K.costmap, block_on_congestion=True)
+            await matched(bus.session, [K.costmap])  # the bridge's subscriber
             for seq, col in enumerate((5, 20, 22)):
                 pub.put(encode(costmap(seq, 1.0 + 0.2 * seq, col)))
                 await asyncio.sleep(0.15)  # latest-only input: one at a time
@@ -225,7 +226,7 @@ def test_ros2dds_keys_over_zenoh_without_tokens():
         try:
             await node.start()
             pub = router.publisher(K.costmap, block_on_congestion=True)
-            await asyncio.sleep(0.3)
+            await matched(router.session, [K.costmap])  # the bridge's subscriber
             pub.put(encode(costmap(0, 1.0, 5)))
             await asyncio.sleep(0.4)
             late = Late(router.session, "navpatch/costmap")
@@ -265,7 +266,7 @@ def test_humble_type_hash_in_keys_and_tokens_and_rmw_zenoh_publisher_qos():
         try:
             await node.start()
             pub = router.publisher(K.costmap, block_on_congestion=True)
-            await asyncio.sleep(0.3)
+            await matched(router.session, [K.costmap, odom + "TypeHashNotSupported"])
             pub.put(encode(costmap(0, 1.0, 5)))
             for hash_ in ("TypeHashNotSupported", type_hash("nav_msgs/msg/Odometry")):
                 router.session.put(odom + hash_, b"\x00\x01\x00\x00garbage")
