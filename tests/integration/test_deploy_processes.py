@@ -33,7 +33,7 @@ from deploy_helpers import (
     router_for,
     service_process,
 )
-from testkit import reader
+from testkit import matched, reader
 
 from navpatch.launcher import free_port
 from navpatch.lockstep import Driver
@@ -167,7 +167,7 @@ async def drive(port, secrets, settings, frames):
     )
     try:
         driver = Driver(bus, K, settings)
-        await asyncio.sleep(0.5)
+        await matched(bus.session, [K.pose, K.lidar, K.depth, K.rgb])
         return await driver.run(frames, timeout_s=30.0)
     finally:
         await bus.close()

@@ -17,6 +17,7 @@ import pytest
 import yaml
 from rosbags.interfaces import QosDurability
 from rosbags.rosbag2 import Reader
+from testkit import matched
 from typer.testing import CliRunner
 
 from navpatch.cli import app
@@ -165,10 +166,11 @@ def test_navpatch_record_over_zenoh(tmp_path, captured):
         try:
             line = await asyncio.to_thread(proc.stderr.readline)
             assert "recording" in line, line
-            await asyncio.sleep(1.0)  # the subscriptions reach the router
-            pubs = {}
-            for key, payload in _replay_outputs(captured):
-                pubs.setdefault(key, router.publisher(key, block_on_congestion=True)).put(payload)
+            outputs = _replay_outputs(captured)
+            pubs = {k: router.publisher(k, block_on_congestion=True) for k, _ in outputs}
+            await matched(router.session, pubs)  # the recorder's subscriptions reach the router
+            for key, payload in outputs:
+                pubs[key].put(payload)
                 await asyncio.sleep(0.002)
             rest = await asyncio.to_thread(proc.communicate, timeout=30)
             return proc.returncode, line + rest[1]
