@@ -5,6 +5,7 @@ import asyncio
 
 import pytest
 from badinput import garbage
+from testkit import matched
 
 from navpatch.launcher import Launcher
 from navpatch.lockstep import Driver
@@ -37,10 +38,10 @@ def test_garbage_then_good_frames_over_zenoh(synthetic):
             lambda k, p: beats.__setitem__(decode(p, Heartbeat).service, decode(p, Heartbeat)),
             capacity=10_000,
         )
-        await asyncio.sleep(0.5)
         keys = sorted({k for ks in INPUTS.values() for k in ks})
-        for key in keys:
-            pub = bus.publisher(key, block_on_congestion=True)
+        pubs = {key: bus.publisher(key, block_on_congestion=True) for key in keys}
+        await matched(bus.session, keys)  # every service's subscriptions reached us
+        for pub in pubs.values():
             for payload in garbage(seed=3, n=5):
                 pub.put(payload)
                 await asyncio.sleep(0.01)  # latest-only inputs would drop a burst
