@@ -24,7 +24,7 @@ import pytest
 import yaml
 import zenoh
 import zenoh.ext
-from testkit import matched
+from testkit import matched, poll
 
 from navpatch.launcher import Launcher, free_port
 from navpatch.services.bridge.config import BridgeConfig, RosConfig
@@ -204,7 +204,7 @@ def _publish_sensors(ros: zenoh.Session, f) -> None:
     for topic, typename, msg in sends:
         pub = ros.declare_publisher(topic_key(0, topic, typename),
                                     congestion_control=zenoh.CongestionControl.BLOCK)  # fmt: skip
-        time.sleep(0.1)
+        assert poll(lambda p=pub: p.matching_status.matching, 10.0), topic  # the bridge's input
         if topic == "/camera/color/image_raw":
             pub.put(b"\x00\x01\x00\x00garbage")  # refused, counted, the next one still flows
             time.sleep(0.1)
