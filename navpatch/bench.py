@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from navpatch.bench_fusion import fusion_tick_bench
+from navpatch.bench_fusion import fusion_tick_bench, stats_ms
 from navpatch.nodes import build_node
 from navpatch.settings import effective_config, load_settings
 from navpatch.shared.bus import Bus, InprocBus
@@ -145,11 +145,6 @@ async def _arrived(commits: list[tuple[float, float]], stamp: float, n: int) -> 
         await asyncio.sleep(0.001)
 
 
-def _stats(ms: list[float]) -> dict[str, float]:
-    a = np.asarray(ms)
-    return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)), "n": len(a)}
-
-
 async def _inproc(settings, frame, trials: int) -> list[float]:
     bus = InprocBus()
     keys = Keys(settings.robot_id)
@@ -256,9 +251,11 @@ def run_latency_bench(out: Path, trials: int = 200) -> dict[str, Any]:
     frame = bench_frame()
     result = {
         "detection_to_commit_ms": {
-            "inproc": _stats(asyncio.run(_inproc(settings, frame, trials))),
-            "zenoh": _stats(asyncio.run(_zenoh(settings, frame, trials, out, "peer"))),
-            "zenoh_via_router": _stats(asyncio.run(_zenoh(settings, frame, trials, out, "client"))),
+            "inproc": stats_ms(asyncio.run(_inproc(settings, frame, trials))),
+            "zenoh": stats_ms(asyncio.run(_zenoh(settings, frame, trials, out, "peer"))),
+            "zenoh_via_router": stats_ms(
+                asyncio.run(_zenoh(settings, frame, trials, out, "client"))
+            ),
         },
         "stage_ms": stage_compute(settings, frame),
         "fusion_ms": {

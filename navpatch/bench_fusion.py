@@ -44,7 +44,8 @@ RES = 0.05
 SCAN_HZ = 10.0
 
 
-def _stats(ms: list[float]) -> dict[str, float]:
+def stats_ms(ms: list[float]) -> dict[str, float]:
+    """Median, p99 and count of timings in ms (the benchmarks' common summary)."""
     a = np.asarray(ms, dtype=np.float64)
     return {"median": float(np.median(a)), "p99": float(np.percentile(a, 99)), "n": len(a)}
 
@@ -145,8 +146,8 @@ def tick_stream(size: int, kind: str, n_scans: int = 60, n_patches: int = 100) -
             per_part[name].append(parts.get(name, 0.0))
     warm = slice(3, None)  # the first ticks fill caches and the obstacle layer
     return {
-        **_stats(ticks[warm]),
-        "parts": {k: _stats(v[warm]) for k, v in per_part.items()},
+        **stats_ms(ticks[warm]),
+        "parts": {k: stats_ms(v[warm]) for k, v in per_part.items()},
         "scans": n_scans,
         "costmaps": costmaps,
         "ticks_timed": len(ticks[warm]),

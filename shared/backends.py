@@ -20,9 +20,9 @@ import importlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from importlib.metadata import entry_points
-from typing import Any
+from typing import Any, ClassVar
 
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, ValidationInfo, field_validator
 
 ENTRY_POINT_GROUP = "navpatch.backends"
 
@@ -148,3 +148,24 @@ def build_backend(kind: str, name: str, options: Mapping[str, Any] | BaseModel |
     entry = ensure_backend_registered(kind, name)
     valid = validate_backend_options(kind, name, options if options is not None else {})
     return entry.resolve()(**dict(valid))
+
+
+class BackendSection(BaseModel):
+    """A configuration section that names a registered backend (``backend``) and its options
+    (``backend_options``): both are checked when the configuration loads, against the registry
+    of ``backend_kind`` (the subclass sets it and defines the two fields)."""
+
+    backend_kind: ClassVar[str]
+
+    @field_validator("backend", check_fields=False)
+    @classmethod
+    def _known_backend(cls, value: str) -> str:
+        ensure_backend_registered(cls.backend_kind, value)
+        return value
+
+    @field_validator("backend_options", check_fields=False)
+    @classmethod
+    def _check_options(cls, value: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
+        if "backend" not in info.data:  # the name failed already
+            return value
+        return dict(validate_backend_options(cls.backend_kind, info.data["backend"], value))

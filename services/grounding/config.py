@@ -4,17 +4,18 @@ from __future__ import annotations
 
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
+from pydantic import ConfigDict, Field
 
-from navpatch.shared.backends import ensure_backend_registered, validate_backend_options
+from navpatch.shared.backends import BackendSection
 
 from . import backend as _backend  # declares the built-in backends before options are checked
 
 
-class GroundingConfig(BaseModel):
+class GroundingConfig(BackendSection):
     """Open-vocabulary localisation of the active proposals (SPEC row "grounding")."""
 
     model_config = ConfigDict(extra="forbid")
+    backend_kind = _backend.KIND
 
     backend: str = Field("scripted", description="registered backend name")
     backend_options: dict[str, Any] = Field(
@@ -43,16 +44,3 @@ class GroundingConfig(BaseModel):
     remove_extra_words: list[str] = Field(
         default_factory=list, description="ours: descriptive words a REMOVE phrase may also use"
     )
-
-    @field_validator("backend")
-    @classmethod
-    def _known_backend(cls, value: str) -> str:
-        ensure_backend_registered(_backend.KIND, value)
-        return value
-
-    @field_validator("backend_options")
-    @classmethod
-    def _check_options(cls, value: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
-        if "backend" not in info.data:  # the name failed already
-            return value
-        return dict(validate_backend_options(_backend.KIND, info.data["backend"], value))

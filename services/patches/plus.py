@@ -95,13 +95,12 @@ class NavPatchPlus(NavPatch):
     def advance(self, track: Track, sample: Sample):
         history = self._history.setdefault(track.instance_id, deque())
         history.append((sample.stamp, sample.q))
-        critical = self.is_critical(sample)
-        self._critical[track.instance_id] = critical
-        self.confirm_config = self._strict if critical else self.config
-        try:
-            return super().advance(track, sample)
-        finally:
-            self.confirm_config = self.config
+        self._critical[track.instance_id] = self.is_critical(sample)
+        return super().advance(track, sample)
+
+    def confirm_numbers(self, track: Track) -> PatchConfig:
+        """2 x E_min for a track whose newest sample closes a passage."""
+        return self._strict if self._critical.get(track.instance_id, False) else self.config
 
     def is_critical(self, sample: Sample) -> bool:
         if not self.plus.route_critical or self.static is None:

@@ -92,12 +92,15 @@ class UpdateStrategy(ABC):
 
     def __init__(self, config: PatchConfig):
         self.config = config
-        self.confirm_config = config  # the numbers a confirmation uses (plus: per instance)
 
     def begin_frame(self, obs_set: ObservationSet) -> None:
         """Called once per observation set, before its observations' intake (plus reads the
         frame's view change and robot position)."""
         return None
+
+    def confirm_numbers(self, track: Track) -> PatchConfig:
+        """The numbers a confirmation of ``track`` uses (plus: stricter for a critical one)."""
+        return self.config
 
     def lifetime_s(self, track: Track) -> float:
         """How long the instance's patch lives after its last valid update."""
@@ -174,7 +177,7 @@ class _TemporalMaintenance(UpdateStrategy, ABC):
 
     def advance(self, track: Track, sample: Sample) -> Change | None:
         if track.patch is None:
-            track.window, found = confirm(track.window, sample, self.confirm_config)
+            track.window, found = confirm(track.window, sample, self.confirm_numbers(track))
             if found is None:
                 return None
             track.window = EvidenceWindow()
@@ -183,7 +186,7 @@ class _TemporalMaintenance(UpdateStrategy, ABC):
             )
         if not substantially_different(sample.region, track.patch.region, self.config):
             return None  # hold: the patch is kept, the caller refreshes its lifetime
-        track.replacement, found = confirm(track.replacement, sample, self.confirm_config)
+        track.replacement, found = confirm(track.replacement, sample, self.confirm_numbers(track))
         if found is None:
             return None
         written = replacement(found, track.patch, track.action, self.config)

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from navpatch.shared.backends import ensure_backend_registered, validate_backend_options
+from navpatch.shared.backends import BackendSection
 
 from . import backend as _backend  # declares the built-in backends before options are checked
 
@@ -101,10 +101,11 @@ class ViewTriggerConfig(BaseModel):
     burst: int = Field(2, ge=1, description="ours: tokens the bucket holds (requests in a burst)")
 
 
-class VlmConfig(BaseModel):
+class VlmConfig(BackendSection):
     """Periodic scene understanding (SPEC row "vlm")."""
 
     model_config = ConfigDict(extra="forbid")
+    backend_kind = _backend.KIND
 
     backend: str = Field("scripted", description="registered backend name")
     backend_options: dict[str, Any] = Field(
@@ -146,19 +147,6 @@ class VlmConfig(BaseModel):
     view_trigger: ViewTriggerConfig = Field(
         default_factory=ViewTriggerConfig, description="ours: view-aware request schedule"
     )
-
-    @field_validator("backend")
-    @classmethod
-    def _known_backend(cls, value: str) -> str:
-        ensure_backend_registered(_backend.KIND, value)
-        return value
-
-    @field_validator("backend_options")
-    @classmethod
-    def _check_options(cls, value: dict[str, Any], info: ValidationInfo) -> dict[str, Any]:
-        if "backend" not in info.data:  # the name failed already
-            return value
-        return dict(validate_backend_options(_backend.KIND, info.data["backend"], value))
 
     def resolved(self, strategy: str) -> VlmConfig:
         """This configuration with ``view_trigger.enabled`` decided for patch ``strategy``."""
