@@ -21,6 +21,7 @@ import yaml
 from navpatch.router import Localisation, router_config
 
 DEPLOY = Path(__file__).resolve().parents[1] / "deploy"
+REPO = DEPLOY.parent
 COMPOSE = DEPLOY / "docker-compose.yml"
 ROUTERS = {"robot": "zenoh-robot", "edge": "zenoh-edge"}
 
@@ -132,23 +133,33 @@ def service_process(
 
 
 def as_user(uid: int, cmd: list[str], scratch: Path) -> list[str]:
-    """``cmd`` run as ``uid`` (setpriv, no capabilities left). When this interpreter lies
-    below a folder other users cannot enter (a pyenv under /root, 0700), the command first
-    gets a mount namespace of its own where that folder is an empty 0755 tmpfs holding only the
-    interpreter's tree (bind-mounted back): the image's python is readable by its user, and
-    nothing else changes, on this machine or for the other processes."""
+    """``cmd`` run as ``uid`` (setpriv, no capabilities left). When the interpreter, the venv or
+    the checkout lies below a folder other users cannot enter (a pyenv under /root, a clone in a
+    0700 ``mktemp -d``), the command first gets a mount namespace of its own where each such
+    folder is an empty 0755 tmpfs holding only the trees it needs (bind-mounted back): the image's
+    python and code are readable by its user, and nothing else changes, on this machine or for
+    the other processes."""
     switch = ["setpriv", f"--reuid={uid}", f"--regid={uid}", "--clear-groups", "--", *cmd]
-    prefix = Path(sys.base_prefix).resolve()
-    blocked = next((p for p in reversed(prefix.parents) if not p.stat().st_mode & 0o001), None)
-    if blocked is None:
+    needed = {Path(p).resolve() for p in (sys.base_prefix, sys.prefix, REPO)}
+    pairs = []  # (blocked folder, a tree below it that must stay visible)
+    for tree in sorted(needed):
+        blocked = next((p for p in reversed(tree.parents) if not p.stat().st_mode & 0o001), None)
+        if blocked is not None:
+            pairs.append((blocked, tree))
+    if not pairs:
         return switch
-    stage = Path(tempfile.mkdtemp(prefix="python-", dir=scratch))
-    script = (
-        'set -e; mount --bind "$1" "$2"; mount -t tmpfs -o mode=0755 tmpfs "$3"; '
-        'mkdir -p "$4"; mount --bind "$2" "$4"; shift 4; exec "$@"'
-    )
-    return ["unshare", "--mount", "--propagation", "private", "sh", "-c", script, "sh",
-            str(prefix), str(stage), str(blocked), str(prefix), *switch]  # fmt: skip
+    lines, args = ["set -e"], []
+    for _, tree in pairs:  # keep each tree aside first
+        stage = Path(tempfile.mkdtemp(prefix="tree-", dir=scratch))
+        lines.append(f'mount --bind "{tree}" "{stage}"')
+        args.append((stage, tree))
+    for blocked in dict.fromkeys(b for b, _ in pairs):  # then open each blocked folder
+        lines.append(f'mount -t tmpfs -o mode=0755 tmpfs "{blocked}"')
+    for stage, tree in args:
+        lines.append(f'mkdir -p "{tree}"; mount --bind "{stage}" "{tree}"')
+    lines.append('exec "$@"')
+    script = "; ".join(lines)
+    return ["unshare", "--mount", "--propagation", "private", "sh", "-c", script, "sh", *switch]
 
 
 def interpolate(value: str, environ: dict[str, str] | None = None) -> str:
