@@ -134,29 +134,30 @@ def service_process(
 
 def as_user(uid: int, cmd: list[str], scratch: Path) -> list[str]:
     """``cmd`` run as ``uid`` (setpriv, no capabilities left). When the interpreter, the venv or
-    the checkout lies below a folder other users cannot enter (a pyenv under /root, a clone in a
-    0700 ``mktemp -d``), the command first gets a mount namespace of its own where each such
-    folder is an empty 0755 tmpfs holding only the trees it needs (bind-mounted back): the image's
-    python and code are readable by its user, and nothing else changes, on this machine or for
-    the other processes."""
+    the checkout lies in or below a folder other users cannot enter (a pyenv under /root, a
+    clone in a 0700 ``mktemp -d``), the command first gets a mount namespace of its own where
+    each such folder is a 0755 tmpfs with its entries bind-mounted back (each entry keeps its own
+    mode): the image's python and code are reachable by its user, and nothing else changes, on
+    this machine or for the other processes."""
     switch = ["setpriv", f"--reuid={uid}", f"--regid={uid}", "--clear-groups", "--", *cmd]
-    needed = {Path(p).resolve() for p in (sys.base_prefix, sys.prefix, REPO)}
-    pairs = []  # (blocked folder, a tree below it that must stay visible)
-    for tree in sorted(needed):
-        blocked = next((p for p in reversed(tree.parents) if not p.stat().st_mode & 0o001), None)
-        if blocked is not None:
-            pairs.append((blocked, tree))
-    if not pairs:
+    blocked: set[Path] = set()
+    for tree in {Path(p).resolve() for p in (sys.base_prefix, sys.prefix, REPO)}:
+        path = [*reversed(tree.parents), tree]
+        first = next((p for p in path if not p.stat().st_mode & 0o001), None)
+        if first is not None:
+            blocked.add(first)
+    if not blocked:
         return switch
-    lines, args = ["set -e"], []
-    for _, tree in pairs:  # keep each tree aside first
-        stage = Path(tempfile.mkdtemp(prefix="tree-", dir=scratch))
-        lines.append(f'mount --bind "{tree}" "{stage}"')
-        args.append((stage, tree))
-    for blocked in dict.fromkeys(b for b, _ in pairs):  # then open each blocked folder
-        lines.append(f'mount -t tmpfs -o mode=0755 tmpfs "{blocked}"')
-    for stage, tree in args:
-        lines.append(f'mkdir -p "{tree}"; mount --bind "{stage}" "{tree}"')
+    lines = ["set -e"]
+    for folder in sorted(blocked, key=lambda p: len(p.parts)):  # outer folders first
+        stage = Path(tempfile.mkdtemp(prefix="open-", dir=scratch))
+        lines += [
+            f'mount --bind "{folder}" "{stage}"',
+            f'mount -t tmpfs -o mode=0755 tmpfs "{folder}"',
+            f'for e in "{stage}"/* "{stage}"/.[!.]*; do [ -e "$e" ] || continue; '
+            f'n="{folder}/$(basename "$e")"; if [ -d "$e" ]; then mkdir "$n"; else : > "$n"; fi; '
+            'mount --bind "$e" "$n"; done',
+        ]
     lines.append('exec "$@"')
     script = "; ".join(lines)
     return ["unshare", "--mount", "--propagation", "private", "sh", "-c", script, "sh", *switch]
