@@ -7,8 +7,9 @@ OUT    ?= out
 
 .PHONY: demo demo-synthetic test lint format bench calibrate ablation config-doc clean venv
 
-# Each target installs the extras it needs, no more: the demo the simulator (`sim`), the tests
-# everything they import (`dev`, `sim`, `grounding`: torch and transformers, about 1.8 GB).
+# Each target installs the extras it needs, no more: the demo the simulator and the viewers (`sim`,
+# `view`), the tests everything they import (`dev`, `sim`, `view`, `grounding`: torch and
+# transformers, about 1.8 GB).
 PIP = $(BIN)/python -m pip install --quiet --disable-pip-version-check
 
 venv: $(VENV)/.installed-all
@@ -26,6 +27,15 @@ $(VENV)/.installed-sim: pyproject.toml $(VENV)/.created
 	$(PIP) -e '.[sim]'
 	touch $@
 
+# the simulator and the viewers (`view`: the ablation's and the latency bench's plots)
+$(VENV)/.installed-sim-view: pyproject.toml $(VENV)/.created
+	$(PIP) -e '.[sim,view]'
+	touch $@ $(VENV)/.installed-sim $(VENV)/.installed-view $(VENV)/.installed-base
+
+$(VENV)/.installed-view: pyproject.toml $(VENV)/.created
+	$(PIP) -e '.[view]'
+	touch $@ $(VENV)/.installed-base
+
 $(VENV)/.installed-dev: pyproject.toml $(VENV)/.created
 	$(PIP) -e '.[dev]'
 	touch $@
@@ -34,10 +44,11 @@ $(VENV)/.installed-all: pyproject.toml $(VENV)/.created
 	# torch pinned exactly: 2.13.0 is the CPU wheel on this machine's index (any other request
 	# resolves to a multi-GB CUDA build); the grounding extra then finds it already installed
 	$(PIP) torch==2.13.0
-	$(PIP) -e '.[dev,sim,grounding]'
-	touch $@ $(VENV)/.installed-base $(VENV)/.installed-sim $(VENV)/.installed-dev
+	$(PIP) -e '.[dev,sim,grounding,view]'
+	touch $@ $(VENV)/.installed-base $(VENV)/.installed-sim $(VENV)/.installed-dev \
+		$(VENV)/.installed-sim-view $(VENV)/.installed-view
 
-demo: $(VENV)/.installed-sim
+demo: $(VENV)/.installed-sim-view
 	$(BIN)/navpatch sim demo --layout mixed_a --transport zenoh --out $(OUT)/demo
 
 demo-synthetic: $(VENV)/.installed-base
@@ -55,13 +66,13 @@ format: $(VENV)/.installed-dev
 	$(BIN)/ruff format .
 	$(BIN)/ruff check --fix .
 
-bench: $(VENV)/.installed-base
+bench: $(VENV)/.installed-view
 	$(BIN)/navpatch bench latency --out $(OUT)/bench
 
 calibrate: $(VENV)/.installed-sim
 	$(BIN)/navpatch bench calibrate --out $(OUT)/calibration
 
-ablation: $(VENV)/.installed-sim
+ablation: $(VENV)/.installed-sim-view
 	$(BIN)/navpatch bench ablation --trials 10 --out $(OUT)/ablation
 
 # docs/configuration.md from the settings models (a test fails when it is not regenerated)
