@@ -13,7 +13,8 @@ message to receiving a ``COMMIT`` event it caused, through the geometry and patc
   on different hosts, or behind access control, run);
 * ``inproc``: the same nodes on the in-process bus (codec included, no transport).
 
-Writes ``DIR/latency.json`` and the effective configuration beside it as ``DIR/config.json``.
+Writes ``DIR/latency.json`` (the raw samples too) and the effective configuration beside it as
+``DIR/config.json``, then their histogram as ``DIR/latency.png`` (``navpatch.plots``).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ import numpy as np
 
 from navpatch.bench_fusion import fusion_tick_bench, stats_ms
 from navpatch.nodes import build_node
+from navpatch.plots import SAMPLES_KEY, latency_png, optional
 from navpatch.settings import effective_config, load_settings
 from navpatch.shared.bus import Bus, InprocBus
 from navpatch.shared.codec import decode, encode
@@ -249,14 +251,13 @@ def run_latency_bench(out: Path, trials: int = 200) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     settings = load_settings()
     frame = bench_frame()
+    samples = {  # raw, kept in the JSON too: plots.latency_png draws them
+        "inproc": asyncio.run(_inproc(settings, frame, trials)),
+        "zenoh": asyncio.run(_zenoh(settings, frame, trials, out, "peer")),
+        "zenoh_via_router": asyncio.run(_zenoh(settings, frame, trials, out, "client")),
+    }
     result = {
-        "detection_to_commit_ms": {
-            "inproc": stats_ms(asyncio.run(_inproc(settings, frame, trials))),
-            "zenoh": stats_ms(asyncio.run(_zenoh(settings, frame, trials, out, "peer"))),
-            "zenoh_via_router": stats_ms(
-                asyncio.run(_zenoh(settings, frame, trials, out, "client"))
-            ),
-        },
+        "detection_to_commit_ms": {k: stats_ms(v) for k, v in samples.items()},
         "stage_ms": stage_compute(settings, frame),
         "fusion_ms": {
             **fusion_tick_bench(),  # the whole tick, as the service runs it
@@ -269,7 +270,9 @@ def run_latency_bench(out: Path, trials: int = 200) -> dict[str, Any]:
             "instances": len(frame[3].detections),
         },
         "machine": machine(),
+        SAMPLES_KEY: {k: [round(s, 4) for s in v] for k, v in samples.items()},
     }
     (out / "latency.json").write_text(json.dumps(result, indent=2))
     (out / "config.json").write_text(effective_config(settings))
+    optional(latency_png, out / "latency.json")  # latency.png; a line, not a figure, without view
     return result
