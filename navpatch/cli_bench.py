@@ -1,4 +1,4 @@
-"""The pipeline's benchmarks: ``navpatch bench latency`` and ``bench grounding``.
+"""The pipeline's benchmarks: ``navpatch bench latency``, ``bench grounding``, ``bench plot``.
 
 They live apart from ``navpatch.cli`` (which registers them) so that the service commands stay
 small; the benchmark modules are imported inside the commands, on demand.
@@ -106,3 +106,27 @@ def bench_grounding(
     for line in summary(result):
         console.print(line)
     console.print(f"wrote {out / 'grounding.json'}")
+
+
+@bench_app.command("plot")
+def bench_plot(
+    json_file: Annotated[
+        Path, typer.Argument(help="ablation.json or latency.json", exists=True, dir_okay=False)
+    ],
+    out: Annotated[
+        Path | None, typer.Option("--out", help="PNG to write (default: beside the JSON)")
+    ] = None,
+) -> None:
+    """Redraw a benchmark's figure from its JSON (ablation.png, latency.png): the view extra."""
+    from navpatch.errors import UserError
+    from navpatch.plots import plot_json
+
+    try:
+        path = plot_json(json_file, out)
+    except ModuleNotFoundError as exc:
+        if exc.name is None or exc.name.split(".")[0] != "matplotlib":
+            raise
+        raise UserError("matplotlib is not installed: pip install 'navpatch[view]'") from exc
+    except ValueError as exc:  # not a benchmark's JSON, or no JSON at all
+        raise typer.BadParameter(str(exc)) from exc
+    console.print(f"wrote {path}")

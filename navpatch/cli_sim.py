@@ -74,7 +74,7 @@ def bench_ablation(
     workers: Annotated[int | None, typer.Option(help="worker processes (default: CPUs)")] = None,
     progress: Annotated[bool, typer.Option(help="show a progress bar")] = True,
 ) -> None:
-    """The paper's ablation in simulation; writes ablation.json and ablation.md to --out."""
+    """The paper's ablation in simulation; writes ablation.json, .md and .png to --out."""
     from navpatch.sim.ablation import run_ablation
     from navpatch.sim.trial import CONFIGURATIONS
 
@@ -98,7 +98,8 @@ def bench_ablation(
     title = f"ablation ({report['ablation']['wall_time_s']:.0f} s)"
     table = _rates_table(title, report["configs"])
     console.print(table)
-    console.print(f"wrote {out / 'ablation.json'} and {out / 'ablation.md'}")
+    names = [n for n in ("ablation.json", "ablation.md", "ablation.png") if (out / n).exists()]
+    console.print(f"wrote {', '.join(names)} in {out}")
 
 
 @bench_app.command("calibrate")

@@ -25,6 +25,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from navpatch.plots import ablation_png, optional
+
 from . import BENCH_TIMEOUT_S
 from .error_models import ErrorModels, load_error_models, trial_seed
 from .layout import load_layout, shipped_layouts
@@ -140,8 +142,9 @@ def run_ablation(
     wall_limit_s: float | None = None,
     progress: bool = True,
 ) -> dict[str, Any]:
-    """Run the grid, write ``ablation.json`` and ``ablation.md`` into ``out_dir``, and return
-    the report as written (``write_report``'s plus the ``ablation`` section)."""
+    """Run the grid, write ``ablation.json``, ``ablation.md`` and ``ablation.png`` into
+    ``out_dir``, and return the report as written (``write_report``'s plus the ``ablation``
+    section)."""
     params = load_error_models()
     if seed is not None:
         params = params.with_values({"seeds.evaluation_base": seed})
@@ -161,7 +164,9 @@ def run_ablation(
     meta = {"trials_per_cell": trials, "layouts": {n: str(p) for n, p in chosen.items()}}
     meta |= {"configurations": list(configurations), "timeout_s": timeout_s}
     meta |= {"wall_limit_s": wall_limit_s, "workers": workers, "start_method": "spawn"}
-    return annotate_report(*paths, results, meta | {"wall_time_s": time.perf_counter() - t0})
+    report = annotate_report(*paths, results, meta | {"wall_time_s": time.perf_counter() - t0})
+    optional(ablation_png, paths[0])  # ablation.png beside it; a line, not a figure, without view
+    return report
 
 
 def annotate_report(
