@@ -19,6 +19,10 @@ and ``scattered``, 20 000 returns spread uniformly 1 to 8 m around a moving sens
 layer's worst case. The patch set changes every fifth scan (``n_patches`` regions, a fifth of
 them replaced by new ones). Beside it, the floor of the same machine in the same run: one copy
 of the grid (``np.copyto``) and msgpack of its bytes, which any compose plus encode must pay.
+
+The stream is built before the clock starts (only fusion is timed), and the process runs under
+the allocator policy every service process runs under (``shared.memory``): with glibc's defaults
+each 4 MB costmap buffer is fresh memory, and its page faults were most of the encode time.
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ from navpatch.services.fusion.schedule import FusionSchedule
 from navpatch.services.fusion.static_map import StaticMap
 from navpatch.shared.codec import encode
 from navpatch.shared.grid import GridSpec, Region
+from navpatch.shared.memory import retain_freed_memory
 from navpatch.shared.messages import LidarScan, Patch, PatchSet, RegionMsg
 from navpatch.shared.schemas import Action, Transform
 
@@ -103,6 +108,7 @@ def _streams(kind: str, n_scans: int, centre: np.ndarray, rng: np.random.Generat
 
 def tick_stream(size: int, kind: str, n_scans: int = 60, n_patches: int = 100) -> dict[str, Any]:
     """Whole-tick and part times (ms) of one stream on a ``size`` x ``size`` grid."""
+    allocator_policy = retain_freed_memory()  # as every service process does (runtime.main)
     rng = np.random.default_rng(0)
     centre = np.array([size * RES / 2, size * RES / 2])
     core = FusionCore(FusionConfig(), _grid(size))
@@ -125,7 +131,8 @@ def tick_stream(size: int, kind: str, n_scans: int = 60, n_patches: int = 100) -
     core.compose = timed("compose", core.compose)
     patches = [_patch(k, 0.0, rng, centre) for k in range(n_patches)]
     ticks, per_part, costmaps = [], defaultdict(list), 0
-    for i, (t, scan, pose) in enumerate(_streams(kind, n_scans, centre, rng)):
+    stream = list(_streams(kind, n_scans, centre, rng))  # built first: only fusion is timed
+    for i, (t, scan, pose) in enumerate(stream):
         poses[round(t, 6)] = pose
         if i % 5 == 0 and i:  # a fifth of the patches replaced
             for k in rng.choice(n_patches, n_patches // 5, replace=False):
@@ -153,6 +160,7 @@ def tick_stream(size: int, kind: str, n_scans: int = 60, n_patches: int = 100) -
         "ticks_timed": len(ticks[warm]),
         "points_per_scan": 20_000,
         "patches": n_patches,
+        "allocator_policy": allocator_policy,
     }
 
 

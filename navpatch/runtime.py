@@ -1,4 +1,4 @@
-"""Running one service as its own process: settings, logging, uvloop, Zenoh, clean shutdown.
+"""Running one service as its own process: settings, logging, uvloop, allocator, Zenoh, shutdown.
 
 ``python -m navpatch.services.<name>`` (``main_from_argv``) and ``navpatch run <name>`` both end
 here: a service starts from the runtime, never from the CLI (typer, rich, the simulator's
@@ -23,6 +23,7 @@ from navpatch.lifecycle import ServiceRefused, bind_to_launcher, refuse_duplicat
 from navpatch.nodes import build_node
 from navpatch.settings import NavPatchSettings, effective_config, load_settings
 from navpatch.shared.keys import Keys
+from navpatch.shared.memory import retain_freed_memory
 from navpatch.shared.zenoh_bus import ZenohBus
 
 log = logging.getLogger("navpatch")
@@ -92,6 +93,7 @@ def main(name: str, config: str | None = None, worker: str = "0") -> None:
     setup_logging(settings.service.log_level)
     log.info("effective configuration of %s:\n%s", name, effective_config(settings))
     install_uvloop()
+    retain_freed_memory()
     try:
         code = asyncio.run(serve(name, settings, worker))
     except ServiceRefused as exc:
