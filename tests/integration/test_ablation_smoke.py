@@ -42,6 +42,11 @@ def smoke(tmp_path_factory):
     return out, json.loads((out / "ablation.json").read_text())
 
 
+def test_the_figure_beside_the_report(smoke):
+    out, _ = smoke
+    assert (out / "ablation.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 def check_entry(entry, trials):
     assert set(entry) >= {*RATES, "trials", "counts"}
     assert entry["trials"] == trials == entry["counts"]["trials"]

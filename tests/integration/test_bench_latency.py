@@ -33,3 +33,9 @@ def test_latency_json_keys(tmp_path):
     assert fusion["compose_only_2000"]["median"] > 0
     assert data["frame"] == {"lidar_points": 20000, "depth": [240, 424], "instances": 4}
     assert data["machine"]["cores"] >= 1
+    # the raw samples behind each summary, and their histogram beside the JSON
+    samples = data["detection_to_commit_samples_ms"]
+    assert {k: len(v) for k, v in samples.items()} == {
+        k: s["n"] for k, s in data["detection_to_commit_ms"].items()
+    }
+    assert (tmp_path / "latency.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

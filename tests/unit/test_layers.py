@@ -73,6 +73,8 @@ def test_the_layers_hold(tmp_path):
         ),
         ("shared/bus.py", "import navpatch.services.vlm.core", "navpatch.shared.bus ->"),
         ("runtime.py", "import navpatch.replay", "navpatch.runtime -> navpatch.replay"),
+        # the figures reading the simulator's tables instead of the JSON they draw
+        ("plots.py", "import navpatch.sim.paper", "navpatch.plots -> navpatch.sim.paper"),
     ],
 )
 def test_a_violation_breaks_the_contract(tmp_path, module, line, broken):
