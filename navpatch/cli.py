@@ -22,6 +22,7 @@ from navpatch.nodes import SERVICES
 from navpatch.options import Perception, Profile, Strategy, Transport, plain
 from navpatch.progress import exit_summary
 from navpatch.runtime import setup_logging
+from navpatch.view.cli import check_rerun_file
 
 HELP_NAMES = {"help_option_names": ["-h", "--help"]}  # -h too, on every command
 app = App(
@@ -215,6 +216,9 @@ def replay(
         int,
         typer.Option(help="--synthetic over zenoh: the router's port on 127.0.0.1 (0: a free one)"),
     ] = 0,
+    rerun: Annotated[
+        Path | None, typer.Option(help="also record the Rerun view into FILE.rrd (view extra)")
+    ] = None,
 ) -> None:
     """Replay the synthetic scenario or a ROS 2 bag through the pipeline; writes costmap.png,
     events.json and summary.json."""
@@ -222,6 +226,7 @@ def replay(
         raise typer.BadParameter("give a BAG or --synthetic (not both)")
     transport, strategy = plain(transport), plain(strategy)
     check_out_dir(out)
+    check_rerun_file(rerun)
     from navpatch import replay as rp
 
     setup_logging("WARNING")
@@ -239,6 +244,7 @@ def replay(
                 config=config,
                 port=port,
                 progress=True,
+                rerun=rerun,
             )
         except UserError:  # the --config file's mistake: its own line, status 1
             raise
@@ -263,6 +269,7 @@ def replay(
                 rate=rate,
                 progress=True,
                 overrides=overrides,
+                rerun=rerun,
             )
         except UserError:
             raise
@@ -280,6 +287,8 @@ def replay(
         table.add_row(key, str(n))
     console.print(table)
     console.print(f"wrote {out / 'costmap.png'} and {out / 'events.json'}")
+    if rerun is not None:
+        console.print(f"wrote {rerun} (the Rerun view: rerun {rerun})")
 
 
 @app.command()
@@ -358,9 +367,11 @@ def config_doc(
 
 
 from navpatch import cli_bench, cli_sim  # noqa: E402 - more commands, on the apps above
+from navpatch.view import cli as cli_view  # noqa: E402
 
 cli_bench.register(bench_app, console)
 cli_sim.register(app, bench_app, console)
+cli_view.register(app, console)
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ from navpatch.errors import check_out_dir
 from navpatch.options import Transport, plain
 from navpatch.runtime import setup_logging
 from navpatch.sim import BENCH_TIMEOUT_S
+from navpatch.view.cli import check_rerun_file
 
 bench_app = typer.Typer()
 sim_app = typer.Typer(no_args_is_help=True, help="The closed-loop MuJoCo simulation.")
@@ -159,6 +160,9 @@ def sim_demo(
     ] = Transport.ZENOH,
     seed: Annotated[int, typer.Option(help="trial seed")] = 0,
     timeout_s: Annotated[float, typer.Option(help="trial timeout, sim seconds")] = 90.0,
+    rerun: Annotated[
+        Path | None, typer.Option(help="also record the Rerun view into FILE.rrd (view extra)")
+    ] = None,
 ) -> None:
     """One closed-loop trial with a progress display; writes report.json and map.png."""
     from navpatch.lifecycle import StartCancelled, sigint_event
@@ -172,12 +176,13 @@ def sim_demo(
             f"{timeout_s:g} s: a trial needs a positive timeout", None, None, "--timeout-s"
         )
     check_out_dir(out)  # refused at the start: nothing written
+    check_rerun_file(rerun)
     load_layout(layout)  # a layout error names the file and the object
     setup_logging("WARNING")
     stop = sigint_event()  # Ctrl-C ends the trial cleanly; a second one aborts
     console.print(f"running {layout} over {transport}; Ctrl-C stops and writes what was measured")
     try:
-        report = run_demo(out, layout, transport, seed, timeout_s, console=console, stop=stop)
+        report = run_demo(out, layout, transport, seed, timeout_s, console, stop, rerun)
     except StartCancelled:  # Ctrl-C before the first step: the services are stopped again
         console.print("interrupted while the services started: nothing measured, no report")
         raise typer.Exit(130) from None
@@ -206,6 +211,8 @@ def sim_demo(
         console.print(line, markup=False)
     drawn = f" and {out / 'map.png'}" if (out / "map.png").exists() else ""
     console.print(f"wrote {out / 'report.json'}{drawn}")
+    if rerun is not None:
+        console.print(f"wrote {rerun} (the Rerun view: rerun {rerun})")
     if report["interrupted"]:
         console.print("interrupted: report.json holds what was measured until Ctrl-C")
         raise typer.Exit(130)

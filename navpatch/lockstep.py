@@ -12,7 +12,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 from collections import Counter
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -165,12 +165,17 @@ class Driver:
             await asyncio.sleep(quiet_s)
 
 
-async def run_inproc(settings: NavPatchSettings, frames: Iterable[Frame]) -> Recording:
-    """All services as nodes on one in-process bus."""
+async def run_inproc(
+    settings: NavPatchSettings, frames: Iterable[Frame], attach: Callable[[Bus], None] | None = None
+) -> Recording:
+    """All services as nodes on one in-process bus; ``attach(bus)`` adds a listener first (the
+    Rerun view of ``--rerun``)."""
     bus = InprocBus()
     keys = Keys(settings.robot_id)
     nodes: list[Service] = [build_node(name, bus, settings) for name in SERVICES]
     try:
+        if attach is not None:
+            attach(bus)
         for node in nodes:
             await node.start()
         return await Driver(bus, keys, settings).run(frames)
@@ -181,10 +186,16 @@ async def run_inproc(settings: NavPatchSettings, frames: Iterable[Frame]) -> Rec
 
 
 async def run_over_zenoh(
-    settings: NavPatchSettings, frames: Iterable[Frame], config_path: str, log_dir=None, port=0
+    settings: NavPatchSettings,
+    frames: Iterable[Frame],
+    config_path: str,
+    log_dir=None,
+    port=0,
+    attach: Callable[[Bus], None] | None = None,
 ) -> Recording:
     """All services as separate processes over Zenoh on loopback (see ``launcher``), the router
-    on ``port`` of 127.0.0.1 (0: a free one)."""
+    on ``port`` of 127.0.0.1 (0: a free one); ``attach(bus)`` adds a listener on the driver's
+    bus (the Rerun view of ``--rerun``)."""
     from navpatch.launcher import Launcher
     from navpatch.shared.zenoh_bus import ZenohBus
 
@@ -193,6 +204,8 @@ async def run_over_zenoh(
         await asyncio.to_thread(up.wait_ready, 60.0)
         bus = ZenohBus(up.client_settings())
         try:
+            if attach is not None:
+                attach(bus)
             driver = Driver(bus, Keys(settings.robot_id), settings)
             await asyncio.sleep(0.2)  # let the subscriptions propagate through the router
             rec = await driver.run(frames)

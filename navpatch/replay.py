@@ -17,6 +17,7 @@ Writes into the output folder:
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 from collections import Counter
 from pathlib import Path
@@ -64,6 +65,15 @@ def prepare(
     config_path = out / "config.yaml"
     config_path.write_text(yaml.safe_dump(config, sort_keys=True))
     return scenario, load_settings(config_path), config_path
+
+
+def rerun_view(path: Path | None, settings: NavPatchSettings):
+    """The Rerun view's sink recording into ``path`` around a run (nothing when None)."""
+    if path is None:
+        return contextlib.nullcontext()
+    from navpatch.view.sink import recording_file
+
+    return recording_file(path, settings)
 
 
 def event_record(ev: PatchEvent) -> dict[str, Any]:
@@ -116,21 +126,27 @@ def replay_synthetic(
     config: Path | None = None,
     port: int = 0,
     progress: bool = False,
+    rerun: Path | None = None,
 ) -> tuple[dict[str, Any], Recording]:
     """Run the synthetic scenario and write the outputs; returns the summary and recording.
     ``config``: a YAML file under the scenario's settings (see ``prepare``); ``port``: the
     router's port over Zenoh (0: a free one), so that ``navpatch record`` can listen in;
-    ``progress``: a progress bar of the frames on stderr."""
+    ``progress``: a progress bar of the frames on stderr; ``rerun``: an .rrd file that the
+    Rerun view of the run is recorded into (``navpatch.view``, the ``view`` extra)."""
     if transport not in ("zenoh", "inproc"):
         raise ValueError(f"unknown transport {transport!r}; use 'zenoh' or 'inproc'")
     scenario, settings, config_path = prepare(out, seed, overrides, config)
-    with frame_bar(progress, scenario.n_frames, f"synthetic replay over {transport}") as advance:
+    bar = frame_bar(progress, scenario.n_frames, f"synthetic replay over {transport}")
+    with rerun_view(rerun, settings) as view, bar as advance:
         frames = (advance(f) for f in scenario.frames())
+        attach = view.attach if view is not None else None
         if transport == "inproc":
-            rec = asyncio.run(run_inproc(settings, frames))
+            rec = asyncio.run(run_inproc(settings, frames, attach))
         else:
             logs = out / "logs"
-            rec = asyncio.run(run_over_zenoh(settings, frames, str(config_path), logs, port))
+            rec = asyncio.run(
+                run_over_zenoh(settings, frames, str(config_path), logs, port, attach)
+            )
     title = f"synthetic replay (seed {seed}, {settings.patches.strategy}, {transport})"
     return write_outputs(out, rec, transport, title), rec
 
@@ -148,6 +164,7 @@ def replay_bag(
     rate: float = 1.0,
     progress: bool = False,
     overrides: dict[str, Any] | None = None,
+    rerun: Path | None = None,
 ) -> tuple[dict[str, Any], Recording]:
     """Feed a rosbag2 (folder, .mcap or .db3) through the pipeline and write the outputs.
 
@@ -156,13 +173,16 @@ def replay_bag(
     the same ``IngestCore``; the rest of the configuration (static map, backends) is the
     pipeline's. ``realtime`` keeps the recorded pace (``rate`` times), otherwise the pipeline
     runs as fast as it computes (in lockstep). Writes what ``replay --synthetic`` writes, and
-    the bag's counts (read, rejected by reason) in ``summary.json``.
+    the bag's counts (read, rejected by reason) in ``summary.json``; ``rerun``: as for
+    ``replay_synthetic``.
     """
     settings = load_settings(config, **(overrides or {}))
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.yaml").write_text(yaml.safe_dump(settings.model_dump(mode="json")))
     feed = _BagFeed(bag, settings, realtime, rate, progress)
-    rec = asyncio.run(feed.run(transport, str(config) if config else None, out))
+    with rerun_view(rerun, settings) as view:
+        feed.attach = view.attach if view is not None else None
+        rec = asyncio.run(feed.run(transport, str(config) if config else None, out))
     summary = write_outputs(out, rec, transport)
     summary["bag"] = feed.stats()
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
@@ -200,6 +220,7 @@ class _BagFeed:
         self.rejected: Counter[str] = Counter()
         self.published: Counter[str] = Counter()
         self.unfinished_frames = 0
+        self.attach = None  # a listener added to the bus first (the Rerun view of --rerun)
 
     def stats(self) -> dict[str, Any]:
         return {
@@ -219,6 +240,8 @@ class _BagFeed:
             bus = InprocBus()
             nodes = [build_node(name, bus, self.settings) for name in SERVICES]
             try:
+                if self.attach is not None:
+                    self.attach(bus)
                 for node in nodes:
                     await node.start()
                 return await self._feed(bus)
@@ -235,6 +258,8 @@ class _BagFeed:
                 await asyncio.to_thread(up.wait_ready, 60.0)
                 bus = ZenohBus(up.client_settings())
                 try:
+                    if self.attach is not None:
+                        self.attach(bus)
                     await asyncio.sleep(0.2)  # let the subscriptions propagate
                     return await self._feed(bus)
                 finally:

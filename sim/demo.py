@@ -74,10 +74,12 @@ def run_demo(
     timeout_s: float = 90.0,
     console: Console | None = None,
     stop=None,
+    rerun: Path | None = None,
 ) -> dict[str, Any]:
     """Run one trial with a progress display; write ``report.json`` and ``map.png``. ``stop``
     (a ``threading.Event``, set on Ctrl-C) ends the trial early: the report then holds what was
-    measured so far, ``"interrupted": true``, and the map is drawn when a costmap had arrived."""
+    measured so far, ``"interrupted": true``, and the map is drawn when a costmap had arrived.
+    ``rerun``: an .rrd file that the Rerun view of the trial is recorded into."""
     out = Path(out)
     spec = TrialSpec(layout, "navpatch", seed=seed, timeout_s=timeout_s)
     columns = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"))
@@ -90,7 +92,7 @@ def run_demo(
             info = f"sim {t:5.1f} s  frames {status['frames']}  patch events {status['events']}"
             bar.update(task, completed=t, info=f"{info}  {nav}")
 
-        result = run_trial(spec, out, transport=transport, on_step=on_step, stop=stop)
+        result = run_trial(spec, out, transport, on_step, stop, rerun)
         bar.update(task, completed=timeout_s if result.record.timed_out else result.sim_time_s)
     report = demo_report(result, layout, seed)
     report["interrupted"] = result.record.ended_by == "interrupted"

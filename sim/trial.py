@@ -42,6 +42,7 @@ import numpy as np
 import yaml
 
 from navpatch.nodes import vlm_config
+from navpatch.replay import rerun_view
 from navpatch.services.patches.config import TOLERANCE
 from navpatch.services.vlm.trigger import make_trigger
 from navpatch.settings import load_settings
@@ -88,11 +89,13 @@ class ClosedLoop:
         transport: str = "inproc",
         on_step: Callable[[float, dict[str, Any]], None] | None = None,
         stop: threading.Event | None = None,
+        rerun: Path | None = None,
     ):
         if transport not in TRANSPORTS:
             raise ValueError(f"unknown transport {transport!r}; known: {TRANSPORTS}")
         self.spec, self.out, self.transport, self.on_step = spec, out, transport, on_step
         self.stop = stop
+        self.rerun = rerun  # an .rrd that the Rerun view of the trial is recorded into
         out.mkdir(parents=True, exist_ok=True)
         self.layout = load_layout(spec.layout)
         self.truth_name = f"trial-{id(self)}"
@@ -113,15 +116,18 @@ class ClosedLoop:
 
     async def run(self) -> TrialResult:
         pipe = PIPELINES[self.transport](self)
-        try:
-            await pipe.start()
-            t0 = time.perf_counter()
-            outcome = await self._loop(pipe)
-            wall = time.perf_counter() - t0
-            counters = await pipe.counters(outcome["clock"])
-            service_ms = pipe.service_ms()
-        finally:
-            await pipe.stop()
+        with rerun_view(self.rerun, self.settings) as view:
+            try:
+                await pipe.start()
+                if view is not None:
+                    await self._attach_view(view, pipe.bus)
+                t0 = time.perf_counter()
+                outcome = await self._loop(pipe)
+                wall = time.perf_counter() - t0
+                counters = await pipe.counters(outcome["clock"])
+                service_ms = pipe.service_ms()
+            finally:
+                await pipe.stop()
         record = TrialRecord(
             intrusions=tuple(outcome["log"].intrusions),
             no_path=outcome["no_path"],
@@ -166,6 +172,16 @@ class ClosedLoop:
             extras,
             outcome["patch_set"],
         )
+
+    async def _attach_view(self, view, bus) -> None:
+        """The Rerun view of ``--rerun``: the ground truth once, then the pipeline's topics."""
+        w = self.world
+        objects = [(o.name, o.action and o.action.value, fp)
+                   for o, fp in zip(w.objects, w.footprints, strict=True)]  # fmt: skip
+        view.log_truth(objects, [z for zones in w.keepout.values() for z in zones])
+        view.attach(bus)
+        if self.transport == "zenoh":
+            await asyncio.sleep(0.2)  # its subscriptions reach the router before the first frame
 
     def _objects(self, seen: set[int] | None = None) -> list[GroundTruthObject]:
         """The layout's objects as ground truth (``seen``: their visibility; None: all)."""
@@ -323,8 +339,9 @@ class ClosedLoop:
 
 
 def run_trial(
-    spec: TrialSpec, out: Path, transport: str = "inproc", on_step=None, stop=None
+    spec: TrialSpec, out: Path, transport: str = "inproc", on_step=None, stop=None, rerun=None
 ) -> TrialResult:
     """Run one trial: services in this process (``inproc``) or as processes over ``zenoh``;
-    ``stop`` (a ``threading.Event``) ends it early with what was measured so far."""
-    return asyncio.run(ClosedLoop(spec, out, transport, on_step, stop).run())
+    ``stop`` (a ``threading.Event``) ends it early with what was measured so far; ``rerun``:
+    an .rrd file the Rerun view of the trial is recorded into (the ``view`` extra)."""
+    return asyncio.run(ClosedLoop(spec, out, transport, on_step, stop, rerun).run())

@@ -53,7 +53,7 @@ def lint_imports(tmp: Path, append: dict[str, str] | None = None) -> subprocess.
 def test_the_layers_hold(tmp_path):
     run = lint_imports(tmp_path)
     assert run.returncode == 0, run.stdout + run.stderr
-    assert "1 kept, 0 broken" in run.stdout
+    assert "2 kept, 0 broken" in run.stdout  # the layers, and no rerun in the pipeline
     assert "Analyzed" in run.stdout and "services" not in run.stderr
 
 
@@ -75,10 +75,16 @@ def test_the_layers_hold(tmp_path):
         ("runtime.py", "import navpatch.replay", "navpatch.runtime -> navpatch.replay"),
         # the figures reading the simulator's tables instead of the JSON they draw
         ("plots.py", "import navpatch.sim.paper", "navpatch.plots -> navpatch.sim.paper"),
+        # the Rerun view below the tools that hook it in
+        ("view/sink.py", "import navpatch.replay", "navpatch.view.sink -> navpatch.replay"),
+        # rerun (the view extra) in a service, the shared layer or the runtime
+        ("shared/bus.py", "import rerun", "navpatch.shared.bus -> rerun"),
+        ("services/fusion/core.py", "import rerun", "navpatch.services.fusion.core -> rerun"),
+        ("runtime.py", "import rerun.blueprint", "navpatch.runtime -> rerun"),
     ],
 )
 def test_a_violation_breaks_the_contract(tmp_path, module, line, broken):
     run = lint_imports(tmp_path, {module: line})
     assert run.returncode == 1, run.stdout + run.stderr
-    assert "0 kept, 1 broken" in run.stdout
+    assert "1 kept, 1 broken" in run.stdout  # of the two contracts, the one named
     assert broken in run.stdout

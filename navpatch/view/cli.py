@@ -1,0 +1,125 @@
+"""``navpatch view``: the running pipeline, live in Rerun (native viewer, web viewer or .rrd).
+
+Registered on the main app by ``navpatch.cli``; rerun is imported only when the command runs,
+so that ``navpatch --help`` and every other command work without the ``view`` extra.
+"""
+
+from __future__ import annotations
+
+import signal
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+
+from navpatch.errors import UserError, check_out_file
+
+console = Console(stderr=True, soft_wrap=True)
+EXTRA_HINT = "install the view extra: pip install -e '.[view]' (rerun-sdk)"
+
+
+def register(app: typer.Typer, out_console: Console) -> None:
+    """Add ``view`` to ``app``."""
+    global console
+    console = out_console
+    app.command("view")(view)
+
+
+def _require_rerun(what: str = "navpatch view") -> None:
+    try:
+        import rerun  # noqa: F401
+    except ImportError:
+        raise UserError(f"{what} needs rerun-sdk; {EXTRA_HINT}") from None
+
+
+def check_rerun_file(path: Path | None, option: str = "--rerun") -> None:
+    """Refuse, before anything runs, an .rrd option that is not a new .rrd file in a folder
+    that can be written, or that cannot be honoured because rerun-sdk is missing."""
+    if path is None:
+        return
+    if path.suffix != ".rrd":
+        raise typer.BadParameter(f"{option} must name a .rrd file")
+    if path.exists():
+        raise typer.BadParameter(f"{path} exists already")
+    check_out_file(path, option)
+    _require_rerun(option)
+
+
+def view(
+    config: Annotated[
+        Path | None,
+        typer.Option("--config", "-c", help="YAML configuration file", exists=True, dir_okay=False),
+    ] = None,
+    connect: Annotated[
+        str | None,
+        typer.Option(help="router endpoint, e.g. tcp/127.0.0.1:7447 (default: the config's)"),
+    ] = None,
+    robot: Annotated[
+        str | None, typer.Option(help="robot id to view (default: the config's robot_id)")
+    ] = None,
+    web: Annotated[
+        bool, typer.Option("--web", help="serve the web viewer on localhost instead")
+    ] = False,
+    save: Annotated[
+        Path | None, typer.Option("--save", help="record into FILE.rrd, no viewer")
+    ] = None,
+    web_port: Annotated[int, typer.Option(help="--web: the web viewer's port")] = 9090,
+    grpc_port: Annotated[int, typer.Option(help="the viewer's or --web's gRPC port")] = 9876,
+    duration: Annotated[
+        float | None, typer.Option(min=0.0, help="seconds to view (default: until Ctrl-C)")
+    ] = None,
+    wait_s: Annotated[
+        float, typer.Option(min=0.0, help="seconds to wait for the router to appear")
+    ] = 0.0,
+) -> None:
+    """Join a running pipeline over Zenoh and stream it to Rerun: the costmap and its patches,
+    the robot, the camera and detections, patch events and service health. Stops on Ctrl-C,
+    SIGTERM or after --duration."""
+    import asyncio
+
+    from navpatch.runtime import setup_logging
+    from navpatch.settings import load_settings
+
+    if save is not None and web:
+        raise typer.BadParameter("--save records without a viewer; give --save or --web")
+    check_rerun_file(save, "--save")
+    _require_rerun()
+    from navpatch.view.zenoh_view import Target, view_over_zenoh
+
+    setup_logging("WARNING")
+    settings = load_settings(config)
+    if connect:
+        zenoh = settings.zenoh.model_copy(update={"mode": "client", "connect": [connect]})
+        settings = settings.model_copy(update={"zenoh": zenoh})
+    if robot:
+        settings = settings.model_copy(update={"robot_id": robot})
+    if save is not None:
+        save.parent.mkdir(parents=True, exist_ok=True)
+    target = Target(save=save, web=web, web_port=web_port, grpc_port=grpc_port)
+
+    async def go():
+        stop = asyncio.Event()
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, stop.set)
+        where = ", ".join(settings.zenoh.connect) or "the Zenoh network"
+        into = save or ("the web viewer" if web else "the Rerun viewer")
+        console.print(f"viewing {settings.robot_id} from {where} in {into}; Ctrl-C stops")
+
+        def on_url(url: str) -> None:
+            console.print(f"web viewer: {url}", markup=False, highlight=False)
+
+        return await view_over_zenoh(settings, target, stop, duration, wait_s, on_url)
+
+    try:
+        sink = asyncio.run(go())
+    except Exception as exc:  # zenoh.ZError: the router is not there; rerun: no viewer
+        if "zenoh" in type(exc).__module__.lower() or "ZError" in type(exc).__name__:
+            where = ", ".join(settings.zenoh.connect)
+            raise UserError(f"cannot join the Zenoh network ({exc})", where) from None
+        raise
+    logged = sum(n for path, n in sink.stats.items() if "/" in path)
+    console.print(f"logged {logged} entries; {sink.stats.get('rejected', 0)} payloads skipped")
+    if save is not None:
+        console.print(f"wrote {save}")
