@@ -63,8 +63,9 @@ def _select(p: np.ndarray, labels: np.ndarray, dist: np.ndarray, min_points: int
     if n == 0:
         return Clusters(labels, np.zeros(0, dtype=np.int64), np.zeros(0), -1)
     if n >= min_points and not labels.any():
-        # one cluster: the (cluster, distance) key below is the distance itself
-        ds = np.sort(dist)
+        # one cluster: its median is that of the distances, whose two middle order statistics
+        # a partition places as a sort would
+        ds = np.partition(dist, ((n - 1) // 2, n // 2))
         median = 0.5 * (ds[(n - 1) // 2] + ds[n // 2])
         return Clusters(np.zeros(n, dtype=np.int64), np.array([n]), np.array([median]), 0)
     counts = np.bincount(labels)

@@ -38,18 +38,14 @@ from navpatch.shared.messages import (
 from navpatch.shared.schemas import MAP_LIMIT_M, Action, Modality, Transform
 from navpatch.shared.view import view_change, view_of
 
+from .candidates import frame_candidates
 from .cluster import Clusters, euclidean_clusters_many
 from .config import GeometryConfig
 from .observations import Support, instance_message
-from .points import ProjectedPoints, depth_candidates, project_lidar, transform_points
+from .points import ProjectedPoints, project_lidar, transform_points
 from .quality import admit, border_counts, modality_quality
 from .regions import add_region, extend_region, ground_xy, mean_xy, off_floor, remove_region
 from .sync import FrameSync, SyncedFrame
-
-POINT_RANGE_LIMIT_M = 1.0e4
-"""m; camera-frame candidates farther than this on any axis are dropped (``points_beyond_range``):
-no LiDAR or depth camera sees 10 km, and the clustering's voxel keys would overflow on the
-coordinates a corrupt scan or intrinsics can produce."""
 
 # Ground points farther than MAP_LIMIT_M from the map origin are dropped (counted as
 # ``points_beyond_map_limit``): the cell lattice's integer keys would overflow on them. Poses are
@@ -115,51 +111,23 @@ def _support(
     else:
         selected = cand_cam[clusters.selected_indices]
     points = transform_points(selected, frame.T_map_cam)
-    inside = (np.abs(points[:, :2]) <= MAP_LIMIT_M).all(axis=1)  # also False for NaN
-    if not inside.all():
-        counters["points_beyond_map_limit"] += int(np.count_nonzero(~inside))
-        points = points[inside]
-        if len(points) == 0:
-            return Support(modality, len(cand_cam), n_clu, None, None)
+    xy = ground_xy(points)
+    # two reductions decide the usual case; NaN makes both comparisons False, as it does below
+    if not (xy.max() <= MAP_LIMIT_M and xy.min() >= -MAP_LIMIT_M):
+        inside = (np.abs(xy) <= MAP_LIMIT_M).all(axis=1)  # also False for NaN
+        if not inside.all():
+            counters["points_beyond_map_limit"] += int(np.count_nonzero(~inside))
+            points = points[inside]
+            if len(points) == 0:
+                return Support(modality, len(cand_cam), n_clu, None, None)
+            xy = ground_xy(points)
     if det.action is not Action.ADD and cfg.floor_band_m is not None:  # SPEC: EXTEND shapes
-        points = points[off_floor(points, cfg.floor_band_m)]
-        if len(points) < cfg.min_selected_cluster_points:  # n_clu and q stay the cluster's
+        xy = xy[off_floor(points, cfg.floor_band_m)]  # the kept points' (x, y), contiguous
+        if len(xy) < cfg.min_selected_cluster_points:  # n_clu and q stay the cluster's
             counters["cluster_on_floor"] += 1
             return Support(modality, len(cand_cam), n_clu, None, None)
-    xy = ground_xy(points)
     region = _region(det, modality, xy, frame, cfg, counters)
     return Support(modality, len(cand_cam), n_clu, region, mean_xy(xy))
-
-
-def _within_range(cand: np.ndarray, counters: Counter[str]) -> np.ndarray:
-    """Candidates within ``POINT_RANGE_LIMIT_M`` of the camera on every axis; the rest counted."""
-    near = (np.abs(cand) <= POINT_RANGE_LIMIT_M).all(axis=1)
-    if near.all():
-        return cand
-    counters["points_beyond_range"] += int(np.count_nonzero(~near))
-    return cand[near]
-
-
-def _candidates(
-    mask: np.ndarray, frame: _Frame, cfg: GeometryConfig, counters: Counter[str]
-) -> list[tuple[Modality, np.ndarray]]:
-    """(modality, camera-frame candidate points) of one mask, LiDAR first (SPEC: points)."""
-    out: list[tuple[Modality, np.ndarray]] = []
-    if frame.lidar is not None:
-        out.append((Modality.LIDAR, frame.lidar.in_mask(mask)))
-    if frame.depth is not None:
-        cand = depth_candidates(
-            frame.depth.depth_m,
-            frame.depth.intrinsics,
-            mask,
-            cfg.depth_min_m,
-            cfg.depth_max_m,
-            cfg.max_depth_points,
-        )
-        if not frame.depth_is_camera:
-            cand = transform_points(cand, frame.T_cam_depth)
-        out.append((Modality.DEPTH, cand))
-    return [(m, _within_range(c, counters)) for m, c in out]
 
 
 def _instance(
@@ -225,7 +193,15 @@ def observe(
         depth_is_camera=T_cam_depth is not None and bool(np.array_equal(T_cam_depth, np.eye(4))),
     )
     masks = [det.mask.to_array() for det in detections.detections]
-    candidates = [_candidates(mask, frame, config, counters) for mask in masks]
+    candidates = frame_candidates(
+        masks,
+        frame.lidar,
+        None if frame.depth is None else frame.depth.depth_m,
+        None if frame.depth is None else frame.depth.intrinsics,
+        None if frame.depth_is_camera else frame.T_cam_depth,
+        config,
+        counters,
+    )
     # every candidate set of the frame is clustered in one pass (see ``linking``)
     clusters = iter(
         euclidean_clusters_many(

@@ -131,6 +131,60 @@ def regular_stride(n: int, max_points: int) -> np.ndarray:
     return np.arange(0, n, k)
 
 
+def _valid_pixels(
+    flat_depth: np.ndarray, mask: np.ndarray, min_m: float, max_m: float, max_points: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """(row-major pixel index, depth) of the valid depth pixels inside ``mask``, thinned to at
+    most ``max_points`` (see ``depth_candidates``)."""
+    idx = np.flatnonzero(np.asarray(mask, dtype=bool).reshape(-1))  # row-major pixel indices
+    z = flat_depth.take(idx)
+    # float64 bounds compare exactly as on float64 depth; z >= min_m > 0 already excludes NaN,
+    # -inf and 0, and z <= max_m excludes +inf
+    lo, hi = np.float64(min_m), np.float64(max_m)
+    valid = (z >= lo) & (z <= hi) if min_m > 0 else (z > 0) & (z <= hi)
+    if not math.isfinite(max_m):
+        valid &= np.isfinite(z)
+    idx, z = idx[valid], z[valid]
+    if z.size > max_points:
+        keep = regular_stride(z.size, max_points)
+        idx, z = idx.take(keep), z.take(keep)
+    return idx, z
+
+
+def depth_block(
+    depth: np.ndarray,
+    intrinsics: Intrinsics,
+    masks: list[np.ndarray],
+    min_m: float,
+    max_m: float,
+    max_points: int,
+) -> tuple[np.ndarray, list[int]]:
+    """The ``depth_candidates`` of every mask of a frame stacked in one (M, 3) C-ordered array,
+    and the rows where each mask's points end (the last mask's end left out, as ``np.split``
+    takes them).
+
+    The valid pixels are found mask by mask; the back-projection, elementwise, runs once on
+    all of them (the same operations on each pixel, so the same numbers), which saves the
+    fixed cost of its dozen numpy calls for every mask but one.
+    """
+    d = np.asarray(depth)
+    flat = d.reshape(-1)
+    found = [_valid_pixels(flat, m, min_m, max_m, max_points) for m in masks]
+    if not found:
+        return np.zeros((0, 3)), []
+    idx = np.concatenate([i for i, _ in found])
+    z = np.concatenate([v for _, v in found]).astype(np.float64)
+    # row and column as exact floats, without integer division: (idx + 0.5) / W lies at least
+    # 0.5 / W inside its row's interval, far beyond rounding for any image size
+    f = idx.astype(np.float64)
+    rows = np.floor((f + 0.5) / d.shape[1])
+    cols = f - rows * d.shape[1]
+    k = intrinsics
+    x = (cols + 0.5 - k.cx) * z / k.fx
+    y = (rows + 0.5 - k.cy) * z / k.fy
+    return np.stack([x, y, z], axis=1), np.cumsum([i.size for i, _ in found[:-1]]).tolist()
+
+
 def depth_candidates(
     depth: np.ndarray,
     intrinsics: Intrinsics,
@@ -144,26 +198,4 @@ def depth_candidates(
     Valid: finite, positive and within ``[min_m, max_m]`` (0, NaN and inf mark invalid pixels).
     More than ``max_points`` valid pixels are thinned by ``regular_stride`` in row-major order.
     """
-    d = np.asarray(depth)
-    idx = np.flatnonzero(np.asarray(mask, dtype=bool).reshape(-1))  # row-major pixel indices
-    z = d.reshape(-1).take(idx)
-    # float64 bounds compare exactly as on float64 depth; z >= min_m > 0 already excludes NaN,
-    # -inf and 0, and z <= max_m excludes +inf
-    lo, hi = np.float64(min_m), np.float64(max_m)
-    valid = (z >= lo) & (z <= hi) if min_m > 0 else (z > 0) & (z <= hi)
-    if not math.isfinite(max_m):
-        valid &= np.isfinite(z)
-    idx, z = idx[valid], z[valid]
-    if z.size > max_points:
-        keep = regular_stride(z.size, max_points)
-        idx, z = idx.take(keep), z.take(keep)
-    z = z.astype(np.float64)
-    # row and column as exact floats, without integer division: (idx + 0.5) / W lies at least
-    # 0.5 / W inside its row's interval, far beyond rounding for any image size
-    f = idx.astype(np.float64)
-    rows = np.floor((f + 0.5) / d.shape[1])
-    cols = f - rows * d.shape[1]
-    k = intrinsics
-    x = (cols + 0.5 - k.cx) * z / k.fx
-    y = (rows + 0.5 - k.cy) * z / k.fy
-    return np.stack([x, y, z], axis=1)
+    return depth_block(depth, intrinsics, [mask], min_m, max_m, max_points)[0]

@@ -105,6 +105,27 @@ def mean_xy(p: np.ndarray) -> np.ndarray:
     return np.add.accumulate(p, axis=0)[-1] / p.shape[0]
 
 
+def percentile_linear(values: np.ndarray, pct: float, largest: float) -> float:
+    """``float(np.percentile(values, pct))`` of a non-empty 1-D float64 array whose maximum is
+    ``largest``, bitwise: numpy's default "linear" method, its arithmetic written out on the
+    two order statistics that one ``np.partition`` places (``np.percentile`` spends some 60 us
+    on a thousand values in argument handling around the same partition). A NaN ``largest``
+    (NaN among the values) is left to numpy.
+    """
+    n = values.size
+    if n == 0 or math.isnan(largest):
+        return float(np.percentile(values, pct))
+    virtual = (n - 1) * (pct / 100)  # numpy: q = pct / 100, virtual index (n - 1) * q
+    if virtual >= n - 1:  # numpy takes the last value; the maximum is what it holds
+        return largest
+    lo = math.floor(virtual)
+    gamma = virtual - lo
+    a, b = (float(v) for v in np.partition(values, (lo, lo + 1))[lo : lo + 2])
+    diff = b - a
+    # numpy's _lerp: a + diff * gamma, and b - diff * (1 - gamma) where gamma >= 0.5
+    return b - diff * (1 - gamma) if gamma >= 0.5 else a + diff * gamma
+
+
 @dataclass(frozen=True)
 class ExtendFrame:
     """Anchor a, object radius r_obj and robot-to-anchor direction u of an EXTEND shape."""
@@ -127,7 +148,7 @@ def extend_frame(
     dx, dy = p[:, 0] - a[0], p[:, 1] - a[1]
     dist = np.sqrt(dx * dx + dy * dy)
     r_max = float(dist.max())
-    r_obj = r_max if r_obj_percentile >= 100.0 else float(np.percentile(dist, r_obj_percentile))
+    r_obj = r_max if r_obj_percentile >= 100.0 else percentile_linear(dist, r_obj_percentile, r_max)
     d = a - np.asarray(robot_xy, dtype=np.float64)
     n = float(np.hypot(d[0], d[1]))
     u = d / n if n > 1e-3 else np.array([math.cos(robot_yaw), math.sin(robot_yaw)])
