@@ -13,7 +13,8 @@ A worker's bytes per second are its received bytes over the stream's duration
 (``frames / rate_hz``), so they do not depend on how long start and stop take; beside them the
 physical stream (``width * height * 3 * rate_hz``), the encoded frame's size, the frames each
 worker kept and processed (one ``Detections`` each, counted here) and its CPU seconds per
-second of stream. Writes ``DIR/fanout.json`` and the effective configuration as
+second of stream, and this process's (the camera's and, for clients, the router's forwarding)
+CPU seconds per second. Writes ``DIR/fanout.json`` and the effective configuration as
 ``DIR/config.json``.
 """
 
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import signal
 import subprocess
@@ -42,7 +44,7 @@ from navpatch.shared.schemas import Intrinsics, Transform
 from navpatch.shared.zenoh_bus import ZenohBus, ZenohSettings
 
 READY_TIMEOUT_S = 60.0  # a worker's start: interpreter, imports, session, seeing its peers
-DRAIN_TIMEOUT_S = 20.0  # after the last frame, until every frame's Detections came back
+DRAIN_TIMEOUT_S = 5.0  # after the last frame, at most, until every frame's Detections came back
 
 
 class CountingBus(ZenohBus):
@@ -153,7 +155,8 @@ async def _wait_ready(procs: list[subprocess.Popen]) -> None:
 async def _camera(
     settings: ZenohSettings, keys: Keys, frames: int, rate_hz: float, size: tuple[int, int]
 ) -> dict[str, Any]:
-    """Put ``frames`` frames on the RGB key at ``rate_hz``; wait for every frame's Detections."""
+    """Put ``frames`` frames on the RGB key at ``rate_hz``; wait for every frame's Detections
+    (``detected``: fewer where Zenoh dropped a frame on the way to the worker that owns it)."""
     bus = ZenohBus(settings)
     detected: set[int] = set()
     done = asyncio.Event()
@@ -168,16 +171,23 @@ async def _camera(
         pub = bus.publisher(keys.rgb)  # DROP, as a camera publishes
         rng = np.random.default_rng(0)
         await asyncio.sleep(0.5)  # the workers' subscriptions reach this session
-        sizes, t0 = set(), time.monotonic()
+        sizes, t0, cpu0 = set(), time.monotonic(), time.process_time()
         for seq in range(frames):
             payload = encode(bench_image(seq, *size, rate_hz, rng))
             sizes.add(len(payload))
             pub.put(payload)
             await asyncio.sleep(max(0.0, t0 + (seq + 1) / rate_hz - time.monotonic()))
-        put_s = time.monotonic() - t0
-        await asyncio.wait_for(done.wait(), DRAIN_TIMEOUT_S)
+        put_s, cpu_s = time.monotonic() - t0, time.process_time() - cpu0
+        with contextlib.suppress(TimeoutError):  # a frame dropped on the way never comes back
+            await asyncio.wait_for(done.wait(), DRAIN_TIMEOUT_S)
         await asyncio.sleep(0.3)  # the last frames for peers reach every worker
-        return {"frame_bytes": max(sizes), "put_s": put_s, "detected": len(detected)}
+        return {
+            "frame_bytes": max(sizes),
+            "put_s": put_s,
+            "detected": len(detected),
+            # this process: the camera's encoding and puts, and the router's forwarding
+            "camera_router_cpu_s_per_s": cpu_s / put_s,
+        }
     finally:
         await bus.close()
 
