@@ -6,10 +6,11 @@ message's sensor time, so what the view shows is tested without a viewer.
 Choices, and why:
 
 * Grids are ``rr.GridMap``s in the map frame (lower-left corner at the grid's origin, a cell's
-  size in metres): the costmap carries ROS OccupancyGrid values (Nav2's own cost table,
-  ``bridge.convert``: what the bridge publishes and RViz shows) under Rerun's RViz costmap
-  colours, the static map under RViz's map colours. A grid over ``max_cells`` is max-pooled by
-  a whole factor (the most severe cell of each block survives; unknown counts as least).
+  size in metres, rows flipped into image order): the costmap carries ROS OccupancyGrid values
+  (Nav2's own cost table, ``bridge.convert``: what the bridge publishes and RViz shows) under
+  Rerun's RViz costmap colours, the static map under RViz's map colours. A grid over
+  ``max_cells`` is max-pooled by a whole factor (the most severe cell of each block survives;
+  unknown counts as least).
 * Patches are points at their cells' centres coloured by action, and one labelled point per
   patch at its anchor: ``#id ACTION category rN (reason of its last event)``; the reason is the
   evidence the patch service gives (``evidence_confirmed``, ``region_changed``...).
@@ -76,8 +77,10 @@ def max_pool(occupancy_u8: np.ndarray, k: int) -> np.ndarray:
 def grid_map(
     grid: GridSpec, values_u8: np.ndarray, colormap: str, z: float, opacity: float = 1.0, k: int = 1
 ) -> rr.GridMap:
-    """A single-channel grid (row 0 at the grid's origin y) placed in the map frame."""
-    values = np.ascontiguousarray(values_u8)
+    """A single-channel grid (row 0 at the grid's origin y) placed in the map frame. A GridMap's
+    buffer is an image (row 0 drawn at the top, its lower-left corner at ``translation``), so
+    the rows go in flipped: the top row is the grid's last."""
+    values = np.ascontiguousarray(values_u8[::-1])
     h, w = values.shape
     fmt = rr.components.ImageFormat(width=w, height=h, color_model="L", channel_datatype="U8")
     return rr.GridMap(
