@@ -12,6 +12,7 @@ not a map, another schema, another version, a field that fails its schema -- rai
 
 from __future__ import annotations
 
+import math
 from enum import Enum
 from typing import Any, TypeVar
 
@@ -38,24 +39,34 @@ class MessageError(ValueError):
 
 def _default(obj: Any) -> Any:
     """msgpack's hook for what it cannot pack itself: arrays, numpy scalars, plain enums."""
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, Enum):
-        return obj.value
-    if isinstance(obj, np.ndarray):
+    if isinstance(obj, np.ndarray):  # by far the most common: checked first
         arr = np.ascontiguousarray(obj)
         if arr.dtype.str not in ALLOWED_DTYPES:
             raise TypeError(f"dtype {arr.dtype} cannot be sent")
         data = memoryview(arr).cast("B") if arr.size else b""  # no view of a 0 in a shape
         return {"__nd__": arr.dtype.str, "shape": list(arr.shape), "data": data}
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Enum):
+        return obj.value
     raise TypeError(f"cannot encode {type(obj).__name__}")
 
 
+_DTYPES = {d: np.dtype(d) for d in ALLOWED_DTYPES}
+"""The allowed dtypes, built once: ``np.dtype(str)`` per array was a measurable part of decode."""
+
+
 def _object_hook(obj: dict) -> Any:
+    """Turn an array map back into a read-only array; any other map passes unchanged.
+
+    msgpack calls this for every map of a payload, so the common case (not an array) returns at
+    the first lookup, and an array's checks use plain Python (``math.prod`` over the shape is
+    exact, where numpy's reduction cost several microseconds per array and could overflow)."""
     dtype = obj.get("__nd__")
     if dtype is None:
         return obj
-    if dtype not in ALLOWED_DTYPES:
+    dt = _DTYPES.get(dtype)
+    if dt is None:
         raise MessageError("bad_array", f"dtype {dtype!r} not allowed")
     shape = obj.get("shape")
     data = obj.get("data")
@@ -63,8 +74,7 @@ def _object_hook(obj: dict) -> Any:
         raise MessageError("bad_array", "shape must be a list of non-negative ints")
     if not isinstance(data, bytes | bytearray):
         raise MessageError("bad_array", "array data must be binary")
-    dt = np.dtype(dtype)
-    if int(np.prod(shape, dtype=np.int64)) * dt.itemsize != len(data):
+    if math.prod(shape) * dt.itemsize != len(data):
         raise MessageError("bad_array", "array data length does not match its shape")
     return np.frombuffer(data, dtype=dt).reshape(shape)
 

@@ -155,25 +155,48 @@ class Service:
     # internals -----------------------------------------------------------------------------
 
     def _wrap(self, schema: type[M], handler: Callable[[M], Awaitable[None] | None]):
-        async def handle(key: str, payload: bytes) -> None:
+        """The subscription's handler: decode and validate, call ``handler``, count the outcome.
+
+        A plain function, not a coroutine: most stage handlers are synchronous, and a message
+        they handle then costs no coroutine of its own (the pump awaits only what is returned);
+        an async handler's coroutine is finished by ``_finish`` with the same accounting."""
+
+        def handle(key: str, payload: bytes) -> Awaitable[None] | None:
             self.counters["received"] += 1
             t0 = time.perf_counter()
             try:
                 msg = decode(payload, schema)
                 result = handler(msg)
-                if asyncio.iscoroutine(result):
-                    await result
             except (MessageError, Rejected) as exc:
                 self.reject(exc.reason, f"{key}: {exc}")
-                return
+                return None
             except Exception:
-                self.counters["errors"] += 1
-                log.exception("%s: handler failed on %s", self.name, key)
-                return
-            self.counters["processed"] += 1
-            self.timings_ms.append((time.perf_counter() - t0) * 1e3)
+                self._handler_failed(key)
+                return None
+            if asyncio.iscoroutine(result):
+                return self._finish(key, result, t0)
+            self._processed(t0)
+            return None
 
         return handle
+
+    async def _finish(self, key: str, result: Awaitable[None], t0: float) -> None:
+        try:
+            await result
+        except (MessageError, Rejected) as exc:
+            self.reject(exc.reason, f"{key}: {exc}")
+        except Exception:
+            self._handler_failed(key)
+        else:
+            self._processed(t0)
+
+    def _processed(self, t0: float) -> None:
+        self.counters["processed"] += 1
+        self.timings_ms.append((time.perf_counter() - t0) * 1e3)
+
+    def _handler_failed(self, key: str) -> None:
+        self.counters["errors"] += 1
+        log.exception("%s: handler failed on %s", self.name, key)
 
     def check_order(self, stream: str, stamp: float, slack_s: float = 0.0) -> None:
         """Refuse a stamp older than the newest seen on ``stream`` by more than ``slack_s``."""
