@@ -38,7 +38,7 @@ from navpatch.shared.messages import (
 from navpatch.shared.schemas import MAP_LIMIT_M, Action, Modality, Transform
 from navpatch.shared.view import view_change, view_of
 
-from .candidates import frame_candidates
+from .candidates import POINT_RANGE_LIMIT_M, frame_candidates
 from .cluster import Clusters, euclidean_clusters_many
 from .config import GeometryConfig
 from .observations import Support, instance_message
@@ -50,6 +50,10 @@ from .sync import FrameSync, SyncedFrame
 # Ground points farther than MAP_LIMIT_M from the map origin are dropped (counted as
 # ``points_beyond_map_limit``): the cell lattice's integer keys would overflow on them. Poses are
 # bounded by the schema, but far depth or LiDAR returns along a steep ray can still land there.
+# Candidates lie within POINT_RANGE_LIMIT_M of the camera on every axis, so their map (x, y) lie
+# within sqrt(3) times that of the camera's position: with the camera farther than
+# _MAP_MARGIN_M inside the limit, no point can pass it and the test is skipped (``map_bounded``).
+_MAP_MARGIN_M = 10 * POINT_RANGE_LIMIT_M
 
 
 @dataclass(frozen=True)
@@ -65,17 +69,20 @@ class _Frame:
     # depth aligned to the camera: T_cam_depth is exactly the identity, and applying it would
     # give back the same numbers (x * 1 + y * 0 + z * 0 + 0, never -0.0 here), so it is skipped
     depth_is_camera: bool = False
+    map_bounded: bool = False  # no candidate can reach MAP_LIMIT_M (see _MAP_MARGIN_M)
 
 
 def _region(
     det: Detection,
     modality: Modality,
     xy: np.ndarray,
+    anchor: np.ndarray,
     frame: _Frame,
     cfg: GeometryConfig,
     counters: Counter[str],
 ) -> Region | None:
-    """The region of one modality's selected cluster for the detection's action."""
+    """The region of one modality's selected cluster for the detection's action; ``anchor``:
+    the mean of ``xy``."""
     res = cfg.grid_resolution_m
     if det.action is Action.ADD:
         return add_region(xy, res)
@@ -86,7 +93,7 @@ def _region(
         return None
     e = cfg.extent_m(det.extent)
     pct = cfg.r_obj_percentile
-    return extend_region(xy, frame.robot_xy, frame.robot_yaw, det.mode, e, res, pct)
+    return extend_region(xy, frame.robot_xy, frame.robot_yaw, det.mode, e, res, pct, anchor)
 
 
 def _support(
@@ -112,8 +119,7 @@ def _support(
         selected = cand_cam[clusters.selected_indices]
     points = transform_points(selected, frame.T_map_cam)
     xy = ground_xy(points)
-    # two reductions decide the usual case; NaN makes both comparisons False, as it does below
-    if not (xy.max() <= MAP_LIMIT_M and xy.min() >= -MAP_LIMIT_M):
+    if not frame.map_bounded:
         inside = (np.abs(xy) <= MAP_LIMIT_M).all(axis=1)  # also False for NaN
         if not inside.all():
             counters["points_beyond_map_limit"] += int(np.count_nonzero(~inside))
@@ -126,8 +132,9 @@ def _support(
         if len(xy) < cfg.min_selected_cluster_points:  # n_clu and q stay the cluster's
             counters["cluster_on_floor"] += 1
             return Support(modality, len(cand_cam), n_clu, None, None)
-    region = _region(det, modality, xy, frame, cfg, counters)
-    return Support(modality, len(cand_cam), n_clu, region, mean_xy(xy))
+    anchor = mean_xy(xy)
+    region = _region(det, modality, xy, anchor, frame, cfg, counters)
+    return Support(modality, len(cand_cam), n_clu, region, anchor)
 
 
 def _instance(
@@ -183,14 +190,16 @@ def observe(
             depth = None
         else:
             T_cam_depth = T_cam_base @ depth.extrinsic.matrix()
+    T_map_cam = T_map_base @ T_base_cam
     frame = _Frame(
-        T_map_cam=T_map_base @ T_base_cam,
+        T_map_cam=T_map_cam,
         robot_xy=robot_xy,
         robot_yaw=pose_map_base.yaw,
         lidar=projected,
         depth=depth if T_cam_depth is not None else None,
         T_cam_depth=T_cam_depth,
         depth_is_camera=T_cam_depth is not None and bool(np.array_equal(T_cam_depth, np.eye(4))),
+        map_bounded=bool(np.abs(T_map_cam[:2, 3]).max() <= MAP_LIMIT_M - _MAP_MARGIN_M),
     )
     masks = [det.mask.to_array() for det in detections.detections]
     candidates = frame_candidates(

@@ -4,10 +4,14 @@ admission), with its modalities' terms and regions.
 A region's message is encoded once however many fields carry it (a modality's region is often
 also the admitted and the candidate region). The observation models are validated as usual:
 pydantic's compiled validation costs no more than ``model_construct`` for them (5 vs 7 us).
+Their region fields are set after validation, as plain attributes: a ``RegionMsg`` handed to a
+model's constructor is validated again (its ``_inside`` scan included, some 10 us), although
+it is kept as it is; the model ends up the same (fields, values and fields set).
 """
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,36 +44,39 @@ class _RegionMessages:
 
     Built with ``model_construct``: the fields are exactly those ``RegionMsg.from_region``
     computes, whose indices lie in the bounding box by construction, so the validator's scan of
-    them would only repeat what every receiving service does when it decodes the message.
+    them would only repeat what every receiving service does when it decodes the message. The
+    same region asked again gets a shallow copy of its first message (half the cost).
     """
 
     def __init__(self) -> None:
-        self._done: dict[int, tuple[Region, dict]] = {}
+        self._done: dict[int, tuple[Region, RegionMsg]] = {}
 
     def __call__(self, region: Region | None) -> RegionMsg | None:
         if region is None or region.is_empty:
             return None
         entry = self._done.get(id(region))
-        if entry is None:
-            # ``Region.bbox`` and ``RegionMsg.from_region``, cheaper: cells are sorted by key, so
-            # by i first, and the flat index fits the cells' int32 below 2**31 cells
-            i, j = region.cells[:, 0], region.cells[:, 1]
-            i0, j0 = int(i[0]), int(j.min())
-            w, h = int(i[-1]) - i0 + 1, int(j.max()) - j0 + 1
-            if w * h >= 2**31:
-                i, j = i.astype(np.int64), j.astype(np.int64)
-            fields = dict(
-                frame_id=region.frame_id,
-                resolution_m=float(region.resolution_m),
-                i0=i0,
-                j0=j0,
-                width=w,
-                height=h,
-                indices=((j - j0) * w + (i - i0)).astype(np.uint32),
-            )
-            fields["indices"].setflags(write=False)  # shared by the messages of one region
-            entry = self._done[id(region)] = (region, fields)  # keeps the id's region alive
-        return RegionMsg.model_construct(**entry[1])
+        if entry is not None:  # a shallow copy: the same fields, the same read-only indices
+            return copy.copy(entry[1])
+        # ``Region.bbox`` and ``RegionMsg.from_region``, cheaper: cells are sorted by key, so
+        # by i first, and the flat index fits the cells' int32 below 2**31 cells
+        i, j = region.cells[:, 0], region.cells[:, 1]
+        i0, j0 = int(i[0]), int(j.min())
+        w, h = int(i[-1]) - i0 + 1, int(j.max()) - j0 + 1
+        if w * h >= 2**31:
+            i, j = i.astype(np.int64), j.astype(np.int64)
+        fields = dict(
+            frame_id=region.frame_id,
+            resolution_m=float(region.resolution_m),
+            i0=i0,
+            j0=j0,
+            width=w,
+            height=h,
+            indices=((j - j0) * w + (i - i0)).astype(np.uint32),
+        )
+        fields["indices"].setflags(write=False)  # shared by the messages of one region
+        msg = RegionMsg.model_construct(**fields)
+        self._done[id(region)] = (region, msg)  # keeps the id's region alive
+        return msg
 
 
 def instance_message(
@@ -85,8 +92,9 @@ def instance_message(
     the candidate region (union of every modality's region, for association) and the anchor of
     the best modality with a region."""
     msg = _RegionMessages()
-    modalities = [
-        ModalityObservation(
+    modalities = []
+    for s, q, ok in zip(supports, qualities, admission.passed, strict=True):
+        m = ModalityObservation(
             modality=s.modality,
             n_tot_px=n_tot,
             n_int_px=n_int,
@@ -97,10 +105,10 @@ def instance_message(
             q_clu=q.q_clu,
             q=q.q,
             passed=ok,
-            region=msg(s.region),
+            region=None,
         )
-        for s, q, ok in zip(supports, qualities, admission.passed, strict=True)
-    ]
+        m.region = msg(s.region)  # after validation (module docstring)
+        modalities.append(m)
     with_region = [
         (q.q, k)
         for k, (q, s) in enumerate(zip(qualities, supports, strict=True))
@@ -117,7 +125,7 @@ def instance_message(
     if with_region:
         best = max(with_region, key=lambda e: (e[0], -e[1]))[1]  # best q, first on a tie
         anchor = tuple(float(v) for v in supports[best].anchor_xy)
-    return InstanceObservation(
+    out = InstanceObservation(
         detection_index=index,
         category=det.category,
         phrase=det.phrase,
@@ -127,8 +135,11 @@ def instance_message(
         score=det.score,
         modalities=modalities,
         admitted=admission.admitted,
-        region=msg(admission.region),
-        candidate_region=msg(candidate),
+        region=None,
+        candidate_region=None,
         weight=admission.weight,
         anchor_xy=anchor,
     )
+    out.region = msg(admission.region)  # after validation (module docstring)
+    out.candidate_region = msg(candidate)
+    return out

@@ -34,10 +34,11 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from navpatch.shared.grid import Region, raster_keys
+from navpatch.shared.grid import Region, raster_keys, sorted_unique
 from navpatch.shared.schemas import ExtendMode
 
 _EPS = 1e-9
+_LOW_WORD = np.int64(0xFFFFFFFF)  # a cell key's j half (``shared.grid.cell_keys``)
 
 
 def ground_xy(points_map: np.ndarray) -> np.ndarray:
@@ -53,8 +54,14 @@ def off_floor(points_map: np.ndarray, floor_band_m: float) -> np.ndarray:
 
 
 def add_region(xy: np.ndarray, resolution_m: float) -> Region:
-    """ADD: the lattice cells that hold the projected points."""
-    return Region.from_points(xy, resolution_m)
+    """ADD: the lattice cells that hold the projected points: ``Region.from_points`` with its
+    conversions fused (the same finite points, cells and keys, a third fewer numpy calls)."""
+    p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    if not np.isfinite(p).all():
+        p = p[np.isfinite(p).all(axis=1)]
+    c = np.floor(p / resolution_m).astype(np.int64)
+    keys = (c[:, 0] << 32) | (c[:, 1] & _LOW_WORD)
+    return Region.from_sorted_keys(sorted_unique(keys), resolution_m)
 
 
 @lru_cache(maxsize=16)
@@ -120,7 +127,9 @@ def percentile_linear(values: np.ndarray, pct: float, largest: float) -> float:
         return largest
     lo = math.floor(virtual)
     gamma = virtual - lo
-    a, b = (float(v) for v in np.partition(values, (lo, lo + 1))[lo : lo + 2])
+    part = values.copy()
+    part.partition((lo, lo + 1))
+    a, b = float(part[lo]), float(part[lo + 1])
     diff = b - a
     # numpy's _lerp: a + diff * gamma, and b - diff * (1 - gamma) where gamma >= 0.5
     return b - diff * (1 - gamma) if gamma >= 0.5 else a + diff * gamma
@@ -137,14 +146,19 @@ class ExtendFrame:
 
 
 def extend_frame(
-    xy: np.ndarray, robot_xy: np.ndarray, robot_yaw: float, r_obj_percentile: float = 100.0
+    xy: np.ndarray,
+    robot_xy: np.ndarray,
+    robot_yaw: float,
+    r_obj_percentile: float = 100.0,
+    anchor: np.ndarray | None = None,
 ) -> ExtendFrame:
     """SPEC's a, r_obj and u. r_obj is the ``r_obj_percentile`` percentile of the distances from
     a to the points (100: their maximum). When the robot stands on the anchor (closer than 1 mm),
     u is the robot's heading (ours): the direction it faces is the best guess for "away from it".
+    ``anchor``: ``mean_xy(xy)`` when the caller has it already.
     """
     p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    a = mean_xy(p)
+    a = mean_xy(p) if anchor is None else anchor
     dx, dy = p[:, 0] - a[0], p[:, 1] - a[1]
     dist = np.sqrt(dx * dx + dy * dy)
     r_max = float(dist.max())
@@ -243,16 +257,18 @@ def extend_region(
     extent_m: float,
     resolution_m: float,
     r_obj_percentile: float = 100.0,
+    anchor: np.ndarray | None = None,
 ) -> Region:
     """EXTEND: SPEC's shape for ``mode`` around the projected cluster ``xy``, with extent e and
-    r_obj the ``r_obj_percentile`` percentile of the anchor-to-point distances.
+    r_obj the ``r_obj_percentile`` percentile of the anchor-to-point distances (``anchor``:
+    ``mean_xy(xy)`` when the caller has it).
 
     AROUND: disc at a of radius r_obj + e. ACROSS: rectangle centred at a, half-length r_obj + e
     perpendicular to u and half-width r_obj along u. BEHIND: rectangle from the far side
     a + r_obj*u reaching e farther along u, half-width r_obj across u. Each is joined with the
     footprint and the anchor cell (module docstring).
     """
-    f = extend_frame(xy, robot_xy, robot_yaw, r_obj_percentile)
+    f = extend_frame(xy, robot_xy, robot_yaw, r_obj_percentile, anchor)
     half_cell = 0.5 * resolution_m
     width = max(f.r_obj_m, half_cell)
     mode = ExtendMode(mode)
