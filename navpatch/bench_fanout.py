@@ -6,8 +6,9 @@ costs: for 1, 2, 3 workers, each a separate process running the real ``Grounding
 ``ZenohBus`` that counts every sample its subscribers are handed (the payload's length, before
 any filter), while this process plays the camera: ``frames`` RGB frames of ``width`` x
 ``height`` at ``rate_hz`` on the RGB key, paced on the wall clock. The processes meet at a
-router in this process, as peers (linked directly, shared memory on one host) or as clients
-(every sample through the router).
+router in this process, as peers (linked directly, shared memory on one host), as clients
+(every sample through the router) or as clients without shared memory (loopback TCP: as the
+edge router's containers reach the workers' on a docker network).
 
 A worker's bytes per second are its received bytes over the stream's duration
 (``frames / rate_hz``), so they do not depend on how long start and stop take; beside them the
@@ -34,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import zenoh
 
 from navpatch.launcher import LOOPBACK_ANY_PORT, free_port
 from navpatch.settings import effective_config, load_settings
@@ -51,8 +53,8 @@ class CountingBus(ZenohBus):
     """A ``ZenohBus`` that counts, per key expression subscribed, the samples and payload bytes
     Zenoh hands its subscribers, before any ``accept`` filter or inbox."""
 
-    def __init__(self, settings: ZenohSettings):
-        super().__init__(settings)
+    def __init__(self, session: zenoh.Session):
+        super().__init__(session=session)  # the caller closes the session
         self.samples: Counter[str] = Counter()
         self.bytes: Counter[str] = Counter()
 
@@ -82,11 +84,25 @@ def bench_image(seq: int, width: int, height: int, rate_hz: float, rng) -> RgbIm
     )
 
 
-def zenoh_settings(mode: str, endpoint: str) -> ZenohSettings:
-    """A process's session: a peer of the others (met at the router) or the router's client."""
-    if mode == "peer":
-        return ZenohSettings(mode="peer", connect=[endpoint], listen=[LOOPBACK_ANY_PORT])
-    return ZenohSettings(mode="client", connect=[endpoint])
+MODES = ("peer", "client", "client-tcp")
+"""peer: linked directly after meeting at the router; client: every sample through the router;
+client-tcp: the same with shared memory off, so that the bytes travel over loopback TCP (as
+between the edge router's container and the workers' on a docker network)."""
+
+
+def zenoh_config(mode: str, endpoint: str) -> zenoh.Config:
+    """A process's session configuration in ``mode`` (``MODES``, or the router's: ``router``,
+    ``router-tcp``)."""
+    if mode.startswith("router"):
+        settings = ZenohSettings(mode="router", connect=[], listen=[endpoint])
+    elif mode == "peer":
+        settings = ZenohSettings(mode="peer", connect=[endpoint], listen=[LOOPBACK_ANY_PORT])
+    else:
+        settings = ZenohSettings(mode="client", connect=[endpoint])
+    cfg = settings.to_zenoh()
+    if mode.endswith("-tcp"):
+        cfg.insert_json5("transport/shared_memory/enabled", "false")
+    return cfg
 
 
 # -- one worker process ----------------------------------------------------------------------
@@ -101,7 +117,8 @@ async def _worker(worker: str, peers: int, mode: str, endpoint: str, result: Pat
     rgb_key = Keys(settings.robot_id).rgb
     stop = asyncio.Event()
     asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, stop.set)
-    bus = CountingBus(zenoh_settings(mode, endpoint))
+    session = zenoh.open(zenoh_config(mode, endpoint))
+    bus = CountingBus(session)
     try:
         node = build_node("grounding", bus, settings, worker=worker)
         task = asyncio.create_task(node.run())
@@ -125,6 +142,7 @@ async def _worker(worker: str, peers: int, mode: str, endpoint: str, result: Pat
         result.write_text(json.dumps(counts))
     finally:
         await bus.close()
+        session.close()
 
 
 def worker_main(argv: list[str] | None = None) -> None:
@@ -153,11 +171,11 @@ async def _wait_ready(procs: list[subprocess.Popen]) -> None:
 
 
 async def _camera(
-    settings: ZenohSettings, keys: Keys, frames: int, rate_hz: float, size: tuple[int, int]
+    session: zenoh.Session, keys: Keys, frames: int, rate_hz: float, size: tuple[int, int]
 ) -> dict[str, Any]:
     """Put ``frames`` frames on the RGB key at ``rate_hz``; wait for every frame's Detections
     (``detected``: fewer where Zenoh dropped a frame on the way to the worker that owns it)."""
-    bus = ZenohBus(settings)
+    bus = ZenohBus(session=session)
     detected: set[int] = set()
     done = asyncio.Event()
 
@@ -196,11 +214,11 @@ def run_fanout(
     n_workers: int, mode: str, frames: int, rate_hz: float, size: tuple[int, int], tmp: Path
 ) -> dict[str, Any]:
     """One run: a router here, ``n_workers`` worker processes, this process as the camera."""
-    import zenoh
-
+    if mode not in MODES:
+        raise ValueError(f"mode {mode!r}: choose from {', '.join(MODES)}")
     keys = Keys(load_settings().robot_id)
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router_cfg = ZenohSettings(mode="router", connect=[], listen=[endpoint]).to_zenoh()
+    router_cfg = zenoh_config("router-tcp" if mode.endswith("-tcp") else "router", endpoint)
     procs: list[subprocess.Popen] = []
     results = [tmp / f"{mode}_{n_workers}_{w}.json" for w in range(n_workers)]
     with zenoh.open(router_cfg):
@@ -210,9 +228,8 @@ def run_fanout(
                 cmd += [mode, endpoint, str(result)]
                 procs.append(subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True))
             asyncio.run(_wait_ready(procs))
-            camera = asyncio.run(
-                _camera(zenoh_settings(mode, endpoint), keys, frames, rate_hz, size)
-            )
+            with zenoh.open(zenoh_config(mode, endpoint)) as session:
+                camera = asyncio.run(_camera(session, keys, frames, rate_hz, size))
             for proc in procs:
                 proc.send_signal(signal.SIGTERM)
             for proc in procs:
@@ -235,7 +252,7 @@ def run_fanout_bench(
     out: Path,
     *,
     workers: tuple[int, ...] = (1, 2, 3),
-    modes: tuple[str, ...] = ("peer", "client"),
+    modes: tuple[str, ...] = MODES,
     frames: int = 60,
     rate_hz: float = 6.0,
     width: int = 640,

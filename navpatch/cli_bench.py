@@ -113,14 +113,16 @@ def bench_grounding(
 def bench_grounding_fanout(
     out: Annotated[Path, typer.Option("--out", help="output folder")],
     workers: Annotated[str, typer.Option(help="worker counts, comma-separated")] = "1,2,3",
-    modes: Annotated[str, typer.Option(help="zenoh modes: peer, client or both")] = "peer,client",
+    modes: Annotated[
+        str, typer.Option(help="zenoh modes: peer, client, client-tcp (no shared memory)")
+    ] = "peer,client,client-tcp",
     frames: Annotated[int, typer.Option(min=1, help="RGB frames sent per run")] = 60,
     rate_hz: Annotated[float, typer.Option(min=0.1, help="camera rate, Hz")] = 6.0,
     width: Annotated[int, typer.Option(min=8, help="image width, px")] = 640,
     height: Annotated[int, typer.Option(min=8, help="image height, px")] = 480,
 ) -> None:
     """RGB bytes per second each grounding worker receives over Zenoh; writes fanout.json."""
-    from navpatch.bench_fanout import run_fanout_bench, summary
+    from navpatch.bench_fanout import MODES, run_fanout_bench, summary
     from navpatch.errors import check_out_dir
 
     check_out_dir(out)  # refused at the start: nothing written
@@ -129,8 +131,8 @@ def bench_grounding_fanout(
     except ValueError:
         raise typer.BadParameter(f"--workers {workers!r}: expected numbers like 1,2,3") from None
     chosen = tuple(m.strip() for m in modes.split(",") if m.strip())
-    if not counts or min(counts) < 1 or not chosen or set(chosen) - {"peer", "client"}:
-        raise typer.BadParameter("--workers: counts >= 1; --modes: peer and/or client")
+    if not counts or min(counts) < 1 or not chosen or set(chosen) - set(MODES):
+        raise typer.BadParameter(f"--workers: counts >= 1; --modes: of {', '.join(MODES)}")
     setup_logging("WARNING")
     result = run_fanout_bench(
         out,
