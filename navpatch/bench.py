@@ -13,6 +13,9 @@ message to receiving a ``COMMIT`` event it caused, through the geometry and patc
   on different hosts, or behind access control, run);
 * ``inproc``: the same nodes on the in-process bus (codec included, no transport).
 
+Beside it, in the same run, ``hop_ms`` (``bench_hop``): one hop between two processes, bare
+zenoh-python beside the project's bus (Service shell, inbox, codec, validation), 2 kB and 240 kB.
+
 Writes ``DIR/latency.json`` (the raw samples too) and the effective configuration beside it as
 ``DIR/config.json``, then their histogram as ``DIR/latency.png`` (``navpatch.plots``).
 """
@@ -31,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from navpatch.bench_fusion import fusion_tick_bench, stats_ms
+from navpatch.bench_hop import hop_bench
 from navpatch.nodes import build_node
 from navpatch.plots import SAMPLES_KEY, latency_png, optional
 from navpatch.settings import effective_config, load_settings
@@ -251,12 +255,14 @@ def run_latency_bench(out: Path, trials: int = 200) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     settings = load_settings()
     frame = bench_frame()
+    hops = hop_bench(samples=max(30, 2 * trials))  # the bare limit beside the bus, same run
     samples = {  # raw, kept in the JSON too: plots.latency_png draws them
         "inproc": asyncio.run(_inproc(settings, frame, trials)),
         "zenoh": asyncio.run(_zenoh(settings, frame, trials, out, "peer")),
         "zenoh_via_router": asyncio.run(_zenoh(settings, frame, trials, out, "client")),
     }
     result = {
+        "hop_ms": hops,
         "detection_to_commit_ms": {k: stats_ms(v) for k, v in samples.items()},
         "stage_ms": stage_compute(settings, frame),
         "fusion_ms": {
