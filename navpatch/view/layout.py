@@ -86,7 +86,7 @@ def blueprint(centre_xy: tuple[float, float] = (0.0, 0.0), span_m: float = 20.0)
                 rrb.TextDocumentView(name="VLM proposals", origin=PROPOSALS),
                 rrb.TextLogView(name="Patch events and rejections", origin="log"),
                 rrb.TimeSeriesView(name="Service health", origin=HEALTH),
-                row_shares=[3, 1, 2, 2],
+                row_shares=[3, 2, 2, 2],
             ),
             column_shares=[3, 2],
         ),
