@@ -50,8 +50,9 @@ def frame_candidates(
     cfg: GeometryConfig,
     counters: Counter[str],
 ) -> list[list[tuple[Modality, np.ndarray]]]:
-    """Per mask, its (modality, (N, 3) camera-frame candidates), LiDAR first; ``T_cam_depth``
-    None: the depth image is aligned to the camera (no transform). ``depth_m`` None: no depth."""
+    """Per (H, W) boolean mask, its (modality, (N, 3) camera-frame candidates), LiDAR first;
+    ``T_cam_depth`` None: the depth image is aligned to the camera (no transform); ``depth_m``
+    None: no depth."""
     out: list[list[tuple[Modality, np.ndarray]]] = [[] for _ in masks]
     if lidar is not None:
         near = all_near(lidar.points_cam)
@@ -62,7 +63,7 @@ def frame_candidates(
         block, cuts = depth_block(
             depth_m,
             depth_intrinsics,
-            masks,
+            [np.flatnonzero(m.reshape(-1)) for m in masks],  # row-major pixel indices
             cfg.depth_min_m,
             cfg.depth_max_m,
             cfg.max_depth_points,

@@ -70,18 +70,22 @@ def _select(p: np.ndarray, labels: np.ndarray, dist: np.ndarray, min_points: int
         return Clusters(np.zeros(n, dtype=np.int64), np.array([n]), np.array([median]), 0)
     counts = np.bincount(labels)
     keep = counts >= min_points
-    sizes = counts[keep]  # points per kept cluster, in label order
-    k = sizes.size
-    kept = np.where(keep, np.cumsum(keep) - 1, -1).take(labels)
-    if k == 0:
-        return Clusters(kept, sizes, np.zeros(0), -1)
-    sel = kept >= 0
-    lab, dist = kept[sel], dist[sel]
+    if keep.all():  # every cluster kept: the kept ids are the labels, no point is left out
+        sizes, k, kept = counts, counts.size, labels
+        lab = labels
+    else:
+        sizes = counts[keep]  # points per kept cluster, in label order
+        k = sizes.size
+        kept = np.where(keep, np.cumsum(keep) - 1, -1).take(labels)
+        if k == 0:
+            return Clusters(kept, sizes, np.zeros(0), -1)
+        sel = kept >= 0
+        lab, dist = kept[sel], dist[sel]
     # sort by (cluster, distance) with one float key: distances lie in [0, max + 1)
     ds = dist[np.argsort(lab * (float(dist.max()) + 1.0) + dist)]
     starts = np.cumsum(sizes) - sizes
     medians = 0.5 * (ds[starts + (sizes - 1) // 2] + ds[starts + sizes // 2])
-    best = int(np.lexsort((np.arange(k), -sizes, medians))[0])
+    best = int(np.lexsort((np.arange(k), -sizes, medians))[0]) if k > 1 else 0
     return Clusters(kept, sizes, medians, best)
 
 

@@ -132,11 +132,11 @@ def regular_stride(n: int, max_points: int) -> np.ndarray:
 
 
 def _valid_pixels(
-    flat_depth: np.ndarray, mask: np.ndarray, min_m: float, max_m: float, max_points: int
+    flat_depth: np.ndarray, idx: np.ndarray, min_m: float, max_m: float, max_points: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(row-major pixel index, depth) of the valid depth pixels inside ``mask``, thinned to at
-    most ``max_points`` (see ``depth_candidates``)."""
-    idx = np.flatnonzero(np.asarray(mask, dtype=bool).reshape(-1))  # row-major pixel indices
+    """(row-major pixel index, depth) of the valid depth pixels among a mask's ascending
+    row-major pixel indices ``idx``, thinned to at most ``max_points`` (see
+    ``depth_candidates``)."""
     z = flat_depth.take(idx)
     # float64 bounds compare exactly as on float64 depth; z >= min_m > 0 already excludes NaN,
     # -inf and 0, and z <= max_m excludes +inf
@@ -154,22 +154,23 @@ def _valid_pixels(
 def depth_block(
     depth: np.ndarray,
     intrinsics: Intrinsics,
-    masks: list[np.ndarray],
+    mask_pixels: list[np.ndarray],
     min_m: float,
     max_m: float,
     max_points: int,
 ) -> tuple[np.ndarray, list[int]]:
-    """The ``depth_candidates`` of every mask of a frame stacked in one (M, 3) C-ordered array,
-    and the rows where each mask's points end (the last mask's end left out, as ``np.split``
-    takes them).
+    """The ``depth_candidates`` of every mask of a frame, given as its ascending row-major
+    pixel indices, stacked in one (M, 3) C-ordered array, and the rows where each mask's points
+    end (the last mask's end left out, as ``np.split`` takes them).
 
     The valid pixels are found mask by mask; the back-projection, elementwise, runs once on
     all of them (the same operations on each pixel, so the same numbers), which saves the
-    fixed cost of its dozen numpy calls for every mask but one.
+    fixed cost of its dozen numpy calls for every mask but one. Each coordinate is written
+    straight into its column (``out=``) instead of being stacked after.
     """
     d = np.asarray(depth)
     flat = d.reshape(-1)
-    found = [_valid_pixels(flat, m, min_m, max_m, max_points) for m in masks]
+    found = [_valid_pixels(flat, i, min_m, max_m, max_points) for i in mask_pixels]
     if not found:
         return np.zeros((0, 3)), []
     idx = np.concatenate([i for i, _ in found])
@@ -180,9 +181,18 @@ def depth_block(
     rows = np.floor((f + 0.5) / d.shape[1])
     cols = f - rows * d.shape[1]
     k = intrinsics
-    x = (cols + 0.5 - k.cx) * z / k.fx
-    y = (rows + 0.5 - k.cy) * z / k.fy
-    return np.stack([x, y, z], axis=1), np.cumsum([i.size for i, _ in found[:-1]]).tolist()
+    out = np.empty((z.size, 3))
+    # x = (cols + 0.5 - cx) * z / fx and y likewise, operation for operation
+    cols += 0.5
+    cols -= k.cx
+    cols *= z
+    np.divide(cols, k.fx, out=out[:, 0])
+    rows += 0.5
+    rows -= k.cy
+    rows *= z
+    np.divide(rows, k.fy, out=out[:, 1])
+    out[:, 2] = z
+    return out, np.cumsum([i.size for i, _ in found[:-1]]).tolist()
 
 
 def depth_candidates(
@@ -198,4 +208,5 @@ def depth_candidates(
     Valid: finite, positive and within ``[min_m, max_m]`` (0, NaN and inf mark invalid pixels).
     More than ``max_points`` valid pixels are thinned by ``regular_stride`` in row-major order.
     """
-    return depth_block(depth, intrinsics, [mask], min_m, max_m, max_points)[0]
+    idx = np.flatnonzero(np.asarray(mask, dtype=bool).reshape(-1))  # row-major pixel indices
+    return depth_block(depth, intrinsics, [idx], min_m, max_m, max_points)[0]
