@@ -11,6 +11,7 @@ them. A violation is checked by copying one real module into the view with an im
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -86,5 +87,7 @@ def test_the_layers_hold(tmp_path):
 def test_a_violation_breaks_the_contract(tmp_path, module, line, broken):
     run = lint_imports(tmp_path, {module: line})
     assert run.returncode == 1, run.stdout + run.stderr
-    assert "1 kept, 1 broken" in run.stdout  # of the two contracts, the one named
+    kept, n_broken = map(int, re.search(r"(\d+) kept, (\d+) broken", run.stdout).groups())
+    # of the two contracts, one or both: an upward import may also reach rerun through the view
+    assert n_broken >= 1 and kept + n_broken == 2, run.stdout
     assert broken in run.stdout
