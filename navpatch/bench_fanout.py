@@ -6,22 +6,22 @@ costs: for 1, 2, 3 workers, each a separate process running the real ``Grounding
 ``ZenohBus`` that counts every sample its subscribers are handed (the payload's length, before
 any filter), while this process plays the camera: ``frames`` RGB frames of ``width`` x
 ``height`` at ``rate_hz`` on the RGB key, paced on the wall clock. The processes meet at a
-router in this process, as peers (linked directly, shared memory on one host), as clients
-(every sample through the router) or as clients without shared memory (loopback TCP: as the
-edge router's containers reach the workers' on a docker network).
+router in this process (``MODES``): as peers (linked directly, shared memory on one host), as
+clients (every sample through the router), as clients without shared memory (loopback TCP), or
+split as deployed: the camera at a robot router, the workers at an edge router, the routers
+linked through a relay that counts the bytes crossing (the robot's Wi-Fi in a deployment).
 
 A worker's bytes per second are its received bytes over the stream's duration
 (``frames / rate_hz``), so they do not depend on how long start and stop take; beside them the
 physical stream (``width * height * 3 * rate_hz``), the encoded frame's size, the frames each
-worker kept and processed (one ``Detections`` each, counted here) and its CPU seconds per
-second of stream, and this process's (the camera's and, for clients, the router's forwarding)
-CPU seconds per second. Writes ``DIR/fanout.json`` and the effective configuration as
-``DIR/config.json``.
+worker kept and processed (one ``Detections`` each, counted here), its CPU seconds per second,
+this process's (the camera's and the routers') CPU seconds per second, and for ``edge-tcp``
+the link's bytes per second each way. Writes ``DIR/fanout.json`` and the effective
+configuration as ``DIR/config.json``.
 """
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import contextlib
 import json
@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from navpatch.bench_relay import CountingRelay
 from navpatch.launcher import LOOPBACK_ANY_PORT, free_port
 from navpatch.settings import effective_config, load_settings
 from navpatch.shared.codec import decode, encode
@@ -84,10 +85,12 @@ def bench_image(seq: int, width: int, height: int, rate_hz: float, rng) -> RgbIm
     )
 
 
-MODES = ("peer", "client", "client-tcp")
+MODES = ("peer", "client", "client-tcp", "edge-tcp")
 """peer: linked directly after meeting at the router; client: every sample through the router;
 client-tcp: the same with shared memory off, so that the bytes travel over loopback TCP (as
-between the edge router's container and the workers' on a docker network)."""
+between the edge router's container and the workers' on a docker network); edge-tcp: the camera
+a client of one router (the robot's), the workers of another (the edge machine's), the two
+linked through a ``CountingRelay`` that counts the bytes on that link (the Wi-Fi)."""
 
 
 def zenoh_config(mode: str, endpoint: str) -> zenoh.Config:
@@ -105,7 +108,26 @@ def zenoh_config(mode: str, endpoint: str) -> zenoh.Config:
     return cfg
 
 
-# -- one worker process ----------------------------------------------------------------------
+@contextlib.contextmanager
+def _routers(mode: str):
+    """The run's routers: one, where camera and workers meet, yielding (its endpoint twice,
+    None); for ``edge-tcp`` the camera's and the workers' routers, linked through a relay,
+    yielding (the camera's endpoint, the workers', the relay)."""
+    tcp = "-tcp" if mode.endswith("-tcp") else ""
+    robot = f"tcp/127.0.0.1:{free_port()}"
+    with zenoh.open(zenoh_config(f"router{tcp}", robot)):
+        if mode != "edge-tcp":
+            yield robot, robot, None
+            return
+        relay = CountingRelay(int(robot.rsplit(":", 1)[1]))
+        edge = f"tcp/127.0.0.1:{free_port()}"
+        cfg = zenoh_config("router-tcp", edge)
+        cfg.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{relay.port}"]))
+        try:
+            with zenoh.open(cfg):
+                yield robot, edge, relay
+        finally:
+            relay.close()
 
 
 async def _worker(worker: str, peers: int, mode: str, endpoint: str, result: Path) -> None:
@@ -143,18 +165,6 @@ async def _worker(worker: str, peers: int, mode: str, endpoint: str, result: Pat
     finally:
         await bus.close()
         session.close()
-
-
-def worker_main(argv: list[str] | None = None) -> None:
-    """``python -m navpatch.bench_fanout WORKER PEERS MODE ENDPOINT RESULT``: one worker."""
-    p = argparse.ArgumentParser(prog="navpatch.bench_fanout")
-    for name in ("worker", "peers", "mode", "endpoint", "result"):
-        p.add_argument(name)
-    a = p.parse_args(argv)
-    asyncio.run(_worker(a.worker, int(a.peers), a.mode, a.endpoint, Path(a.result)))
-
-
-# -- the camera and the run ------------------------------------------------------------------
 
 
 async def _wait_ready(procs: list[subprocess.Popen]) -> None:
@@ -213,23 +223,26 @@ async def _camera(
 def run_fanout(
     n_workers: int, mode: str, frames: int, rate_hz: float, size: tuple[int, int], tmp: Path
 ) -> dict[str, Any]:
-    """One run: a router here, ``n_workers`` worker processes, this process as the camera."""
+    """One run: the routers here, ``n_workers`` worker processes, this process as the camera."""
     if mode not in MODES:
         raise ValueError(f"mode {mode!r}: choose from {', '.join(MODES)}")
     keys = Keys(load_settings().robot_id)
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    router_cfg = zenoh_config("router-tcp" if mode.endswith("-tcp") else "router", endpoint)
     procs: list[subprocess.Popen] = []
     results = [tmp / f"{mode}_{n_workers}_{w}.json" for w in range(n_workers)]
-    with zenoh.open(router_cfg):
+    with _routers(mode) as (camera_at, workers_at, relay):
         try:
             for w, result in enumerate(results):
                 cmd = [sys.executable, "-m", "navpatch.bench_fanout", str(w), str(n_workers)]
-                cmd += [mode, endpoint, str(result)]
+                cmd += [mode, workers_at, str(result)]
                 procs.append(subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True))
             asyncio.run(_wait_ready(procs))
-            with zenoh.open(zenoh_config(mode, endpoint)) as session:
+            link0 = relay.counts() if relay else (0, 0)
+            with zenoh.open(zenoh_config(mode, camera_at)) as session:
                 camera = asyncio.run(_camera(session, keys, frames, rate_hz, size))
+            if relay:  # the relay's target is the robot's router: from it is towards the edge
+                to_robot, to_edge = (b - a for a, b in zip(link0, relay.counts(), strict=True))
+                camera["link_to_edge_bytes_per_s"] = to_edge * rate_hz / frames
+                camera["link_to_robot_bytes_per_s"] = to_robot * rate_hz / frames
             for proc in procs:
                 proc.send_signal(signal.SIGTERM)
             for proc in procs:
@@ -288,5 +301,6 @@ def summary(result: dict[str, Any]) -> list[str]:
     return lines
 
 
-if __name__ == "__main__":
-    worker_main()
+if __name__ == "__main__":  # one worker: python -m navpatch.bench_fanout W PEERS MODE AT RESULT
+    w, peers, mode, at, result = sys.argv[1:]
+    asyncio.run(_worker(w, int(peers), mode, at, Path(result)))

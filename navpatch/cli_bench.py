@@ -114,8 +114,8 @@ def bench_grounding_fanout(
     out: Annotated[Path, typer.Option("--out", help="output folder")],
     workers: Annotated[str, typer.Option(help="worker counts, comma-separated")] = "1,2,3",
     modes: Annotated[
-        str, typer.Option(help="zenoh modes: peer, client, client-tcp (no shared memory)")
-    ] = "peer,client,client-tcp",
+        str, typer.Option(help="peer, client, client-tcp (no shared memory), edge-tcp (2 routers)")
+    ] = "peer,client,client-tcp,edge-tcp",
     frames: Annotated[int, typer.Option(min=1, help="RGB frames sent per run")] = 60,
     rate_hz: Annotated[float, typer.Option(min=0.1, help="camera rate, Hz")] = 6.0,
     width: Annotated[int, typer.Option(min=8, help="image width, px")] = 640,

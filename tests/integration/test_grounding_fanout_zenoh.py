@@ -43,3 +43,18 @@ def test_every_worker_receives_the_whole_stream_and_keeps_its_share(tmp_path):
     assert [w["kept_bytes_per_s"] for w in two["per_worker"]] == pytest.approx(
         [frame_bytes * RATE / 2] * 2
     )
+
+
+def test_the_robot_to_edge_link_carries_the_stream_once_for_two_workers(tmp_path):
+    """Split as deployed (camera at the robot's router, workers at the edge's): the link
+    between the routers carries each frame once, not once per worker."""
+    args = ["bench", "grounding-fanout", "--out", str(tmp_path), "--workers", "2"]
+    args += ["--modes", "edge-tcp", "--frames", str(FRAMES), "--rate-hz", str(RATE)]
+    args += ["--width", str(W), "--height", str(H)]
+    run = CliRunner().invoke(app, args)
+    assert run.exit_code == 0, run.output
+    (two,) = json.loads((tmp_path / "fanout.json").read_text())["runs"]
+    assert [w["rgb_samples"] for w in two["per_worker"]] == [FRAMES, FRAMES]
+    once = two["frame_bytes"] * RATE  # the stream, one copy, in B/s
+    # the frames plus Zenoh's framing and the control traffic, far below a second copy
+    assert once <= two["link_to_edge_bytes_per_s"] < 1.5 * once
