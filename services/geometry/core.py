@@ -42,9 +42,9 @@ from .candidates import POINT_RANGE_LIMIT_M, frame_candidates
 from .cluster import Clusters, euclidean_clusters_many
 from .config import GeometryConfig
 from .observations import Support, instance_message
-from .points import ProjectedPoints, project_lidar, transform_points
+from .points import ProjectedPoints, project_lidar
 from .quality import admit, border_counts, modality_quality
-from .regions import add_region, extend_region, ground_xy, mean_xy, off_floor, remove_region
+from .regions import add_region, extend_region, ground_xy, mean_xy, remove_region
 from .sync import FrameSync, SyncedFrame
 
 # Ground points farther than MAP_LIMIT_M from the map origin are dropped (counted as
@@ -116,9 +116,11 @@ def _support(
     if clusters.selects_all:  # the same C-ordered points that gathering them would copy
         selected = np.ascontiguousarray(cand_cam)
     else:
-        selected = cand_cam[clusters.selected_indices]
-    points = transform_points(selected, frame.T_map_cam)
-    xy = ground_xy(points)
+        selected = cand_cam[clusters.labels == clusters.selected]
+    # ``transform_points`` on (N, 3) float64 points, without its conversions
+    T = frame.T_map_cam
+    points = selected @ T[:3, :3].T + T[:3, 3]
+    xy = points[:, :2]  # ``ground_xy``
     if not frame.map_bounded:
         inside = (np.abs(xy) <= MAP_LIMIT_M).all(axis=1)  # also False for NaN
         if not inside.all():
@@ -128,7 +130,7 @@ def _support(
                 return Support(modality, len(cand_cam), n_clu, None, None)
             xy = ground_xy(points)
     if det.action is not Action.ADD and cfg.floor_band_m is not None:  # SPEC: EXTEND shapes
-        xy = xy[off_floor(points, cfg.floor_band_m)]  # the kept points' (x, y), contiguous
+        xy = xy[points[:, 2] >= cfg.floor_band_m]  # ``off_floor``; the kept (x, y), contiguous
         if len(xy) < cfg.min_selected_cluster_points:  # n_clu and q stay the cluster's
             counters["cluster_on_floor"] += 1
             return Support(modality, len(cand_cam), n_clu, None, None)

@@ -96,8 +96,9 @@ class _Voxels:
         m = self.keys.size
         if self.cells > min(_DENSE_CELLS_PER_VOXEL * m, _DENSE_CELLS_MAX):
             return None
-        grid = np.full(self.cells, -1, dtype=np.int32)
-        grid[self.keys] = np.arange(m, dtype=np.int32)
+        dtype = np.int16 if m < 2**15 else np.int32  # half the memory to fill and read
+        grid = np.full(self.cells, -1, dtype=dtype)
+        grid[self.keys] = np.arange(m, dtype=dtype)
         return grid
 
     def lookup(self, src: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

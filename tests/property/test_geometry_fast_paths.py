@@ -1,0 +1,140 @@
+"""The geometry core's shortcuts give exactly what the plain numpy they stand for gives.
+
+Each shortcut (issue 15: geometry compute) is held to its plain reference, written out here the
+way the core computed it before: bit for bit, not within a tolerance, because the observations
+must not change by a single bit.
+"""
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from navpatch.services.geometry.candidates import POINT_RANGE_LIMIT_M, all_near, within_range
+from navpatch.services.geometry.cluster import euclidean_clusters
+from navpatch.services.geometry.points import depth_block, depth_candidates
+from navpatch.services.geometry.regions import add_region, percentile_linear
+from navpatch.shared.grid import Region
+from navpatch.shared.schemas import Intrinsics
+
+SETTINGS = settings(deadline=None, max_examples=80)
+
+values = arrays(
+    np.float64,
+    st.integers(min_value=1, max_value=200),
+    elements=st.floats(min_value=0.0, max_value=50.0, allow_nan=False),
+)
+percent = st.one_of(st.sampled_from([0.0, 50.0, 90.0, 99.9, 100.0]), st.floats(0.0, 100.0))
+
+
+@SETTINGS
+@given(values, percent)
+def test_percentile_linear_is_numpy_percentile(v, pct):
+    assert percentile_linear(v, pct, float(v.max())) == float(np.percentile(v, pct))
+
+
+def test_percentile_linear_hand_worked():
+    # 5 values, 90 %: virtual index 4 * 0.9 = 3.6 between 4.0 and 10.0, gamma 0.6 >= 0.5:
+    # numpy's form b - (b - a) * (1 - gamma) = 10 - 6 * 0.4 = 7.6
+    v = np.array([10.0, 1.0, 4.0, 2.0, 3.0])
+    assert percentile_linear(v, 90.0, 10.0) == 10.0 - 6.0 * (1 - (4 * 0.9 - 3))
+    assert math.isclose(percentile_linear(v, 90.0, 10.0), 7.6)
+    assert percentile_linear(np.array([2.0, np.nan]), 50.0, np.nan) != 0.0  # NaN left to numpy
+
+
+coords = st.one_of(
+    st.floats(min_value=-3e4, max_value=3e4),
+    st.sampled_from([float("nan"), float("inf"), -float("inf"), POINT_RANGE_LIMIT_M, -1e4 - 1]),
+)
+
+
+@SETTINGS
+@given(arrays(np.float64, st.tuples(st.integers(0, 30), st.just(3)), elements=coords))
+def test_range_checks_match_the_mask(points):
+    plain = (np.abs(points) <= POINT_RANGE_LIMIT_M).all(axis=1)
+    assert all_near(points) == bool(plain.all())
+    counters = {"points_beyond_range": 0}
+    kept = within_range(points, counters)
+    np.testing.assert_array_equal(kept, points[plain])
+    assert counters["points_beyond_range"] == int(np.count_nonzero(~plain))
+
+
+K = Intrinsics(fx=52.3, fy=49.1, cx=7.4, cy=5.2, width=15, height=11)
+depth_px = st.one_of(
+    st.floats(min_value=0.0, max_value=8.0, width=32),
+    st.sampled_from([0.0, float("nan"), float("inf"), 0.5, 6.0]),
+)
+
+
+def _plain_depth_candidates(depth, mask, min_m, max_m, max_points):
+    """The back-projection as written before the shortcuts: one mask, one stack."""
+    idx = np.flatnonzero(mask.reshape(-1))
+    z = depth.reshape(-1).take(idx)
+    lo, hi = np.float64(min_m), np.float64(max_m)  # float64 bounds on float32 depth
+    valid = (z >= lo) & (z <= hi) if min_m > 0 else (z > 0) & (z <= hi)
+    if not math.isfinite(max_m):
+        valid &= np.isfinite(z)
+    idx, z = idx[valid], z[valid]
+    if z.size > max_points:
+        keep = np.arange(0, z.size, -(-z.size // max_points))
+        idx, z = idx[keep], z[keep]
+    z = z.astype(np.float64)
+    f = idx.astype(np.float64)
+    rows = np.floor((f + 0.5) / depth.shape[1])
+    cols = f - rows * depth.shape[1]
+    x = (cols + 0.5 - K.cx) * z / K.fx
+    y = (rows + 0.5 - K.cy) * z / K.fy
+    return np.stack([x, y, z], axis=1)
+
+
+@SETTINGS
+@given(
+    arrays(np.float32, (11, 15), elements=depth_px),
+    st.lists(arrays(np.bool_, (11, 15)), min_size=1, max_size=4),
+    st.sampled_from([(0.2, 6.0), (0.0, math.inf), (0.5, 3.0)]),
+    st.integers(min_value=1, max_value=200),
+)
+def test_depth_block_is_each_mask_back_projected(depth, masks, bounds, max_points):
+    lo, hi = bounds
+    pixels = [np.flatnonzero(m.reshape(-1)) for m in masks]
+    block, cuts = depth_block(depth, K, pixels, lo, hi, max_points)
+    assert block.flags.c_contiguous and block.shape[1] == 3
+    for got, mask in zip(np.split(block, cuts), masks, strict=True):
+        want = _plain_depth_candidates(depth, mask, lo, hi, max_points)
+        assert got.tobytes() == want.tobytes()
+        assert depth_candidates(depth, K, mask, lo, hi, max_points).tobytes() == want.tobytes()
+
+
+@SETTINGS
+@given(
+    arrays(
+        np.float64,
+        st.tuples(st.integers(3, 60), st.just(3)),
+        elements=st.floats(min_value=0.5, max_value=2.0),
+    )
+)
+def test_single_cluster_median_is_the_sorted_median(points):
+    # points in a 1.5 m cube and 2 m links: every point joins the one cluster
+    c = euclidean_clusters(points, 2.0, 3)
+    d = np.sort(np.sqrt((points * points).sum(axis=1)))
+    n = d.size
+    assert c.selected == 0 and c.selected_size == n and c.selects_all
+    assert c.median_distance_m[0] == 0.5 * (d[(n - 1) // 2] + d[n // 2])
+
+
+@SETTINGS
+@given(
+    arrays(
+        np.float64,
+        st.tuples(st.integers(0, 40), st.just(2)),
+        elements=st.one_of(
+            st.floats(min_value=-5.0, max_value=5.0), st.sampled_from([float("nan"), float("inf")])
+        ),
+    )
+)
+def test_add_region_is_from_points(xy):
+    got, want = add_region(xy, 0.05), Region.from_points(xy, 0.05)
+    assert got.keys.tobytes() == want.keys.tobytes()
+    assert got.cells.tobytes() == want.cells.tobytes()
