@@ -39,9 +39,9 @@ def check_rerun_file(path: Path | None, option: str = "--rerun") -> None:
     if path is None:
         return
     if path.suffix != ".rrd":
-        raise typer.BadParameter(f"{option} must name a .rrd file")
+        raise typer.BadParameter("must name a .rrd file", param_hint=option)
     if path.exists():
-        raise typer.BadParameter(f"{path} exists already")
+        raise typer.BadParameter(f"{path} exists already", param_hint=option)
     check_out_file(path, option)
     _require_rerun(option)
 
@@ -82,7 +82,9 @@ def view(
     from navpatch.settings import load_settings
 
     if save is not None and web:
-        raise typer.BadParameter("--save records without a viewer; give --save or --web")
+        raise typer.BadParameter(
+            "records without a viewer; give --save or --web", param_hint="--save"
+        )
     check_rerun_file(save, "--save")
     _require_rerun()
     from navpatch.view.zenoh_view import Target, view_over_zenoh
@@ -112,14 +114,14 @@ def view(
 
         return await view_over_zenoh(settings, target, stop, duration, wait_s, on_url)
 
-    try:
-        sink = asyncio.run(go())
-    except Exception as exc:  # zenoh.ZError: the router is not there; rerun: no viewer
-        if "zenoh" in type(exc).__module__.lower() or "ZError" in type(exc).__name__:
-            where = ", ".join(settings.zenoh.connect)
-            raise UserError(f"cannot join the Zenoh network ({exc})", where) from None
-        raise
-    logged = sum(n for path, n in sink.stats.items() if "/" in path)
-    console.print(f"logged {logged} entries; {sink.stats.get('rejected', 0)} payloads skipped")
+    sink = asyncio.run(go())  # a router not there: the CLI's handler says so in one line
+    if not sink.messages:  # as `record`: an empty recording is a failure, and leaves no file
+        if save is not None:
+            save.unlink(missing_ok=True)
+        hint = "is the pipeline running, with this robot_id?"
+        where = save if save is not None else ", ".join(settings.zenoh.connect)
+        raise UserError(f"no message arrived, nothing shown; {hint}", where)
+    skipped = sink.stats.get("rejected", 0)
+    console.print(f"{sink.messages} messages shown, {skipped} payloads skipped")
     if save is not None:
         console.print(f"wrote {save}")

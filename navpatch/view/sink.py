@@ -8,7 +8,8 @@ little state a view needs: the newest pose (to place a LiDAR scan), the path dri
 event reason per patch (its label), and the last costmap's bytes: an unchanged costmap is not
 logged again (fusion republishes at 5 Hz; most ticks change nothing), counted in
 ``stats["costmap_unchanged"]``. ``stats`` counts rows logged per entity path and payloads that
-did not decode; ``handle_ms`` holds the time spent per message type (the view's overhead).
+did not decode, ``messages`` the messages handled; ``handle_ms`` holds the time spent per
+message type (the view's overhead).
 
 ``recording_file(path, settings)`` is what ``--rerun FILE.rrd`` opens around a run.
 """
@@ -73,6 +74,7 @@ class RerunSink:
         self.keys = keys or Keys()
         self.max_cells = max_cells
         self.stats: Counter[str] = Counter()
+        self.messages = 0  # decoded messages handled
         self.handle_ms: dict[str, list[float]] = defaultdict(list)
         self.pose: Pose | None = None
         self.path_xy: list[tuple[float, float]] = []
@@ -140,6 +142,7 @@ class RerunSink:
     def handle(self, msg: Message) -> None:
         """Log one decoded message at its sensor time."""
         t0 = time.perf_counter()
+        self.messages += 1
         self.stream.reset_time()
         if isinstance(msg, Heartbeat):
             self.stream.set_time(L.WALL_TIME, timestamp=msg.stamp)

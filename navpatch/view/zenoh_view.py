@@ -90,22 +90,24 @@ async def view_over_zenoh(
     .rrd of ``target.save`` is complete when this returns."""
     from .sink import RerunSink, new_stream
 
-    stream = new_stream(f"navpatch view of {settings.robot_id}")
-    target.open(stream, on_url)
-    sink = RerunSink(stream, Keys(settings.robot_id))
-    static = _static_map(settings)
-    if static is not None:
-        sink.log_static_map(static)
-    bus = None
+    bus = await open_bus(settings.zenoh, wait_s, stop)  # first: no file for a network not there
     try:
-        bus = await open_bus(settings.zenoh, wait_s, stop)
+        stream = new_stream(f"navpatch view of {settings.robot_id}")
+        target.open(stream, on_url)
+    except BaseException:
+        await bus.close()
+        raise
+    sink = RerunSink(stream, Keys(settings.robot_id))
+    try:
+        static = _static_map(settings)
+        if static is not None:
+            sink.log_static_map(static)
         sink.attach(bus)
         with contextlib.suppress(TimeoutError):
             await asyncio.wait_for(stop.wait(), duration_s)
         await _drain(bus)
     finally:
-        if bus is not None:
-            await bus.close()
+        await bus.close()
         sink.close()
     return sink
 

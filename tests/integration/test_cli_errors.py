@@ -120,6 +120,19 @@ CASES = [  # id, arguments, exit status, what the one line holds, files, environ
          [f"{NO_ROUTER}: no Zenoh router answers; start one (navpatch up)"],
          env={"NAVPATCH_ZENOH__CONNECT": f'["{NO_ROUTER}"]'}, absent="r.mcap"),
     Case("no such command", ["fly"], 2, ["No such command 'fly'"]),
+    Case("view: --save not .rrd", ["view", "--save", "v.txt"], 2,
+         ["--save: must name a .rrd file"], absent="v.txt"),
+    Case("view: --save and --web", ["view", "--save", "v.rrd", "--web"], 2,
+         ["--save: records without a viewer; give --save or --web"], absent="v.rrd"),
+    Case("view: --save exists", ["view", "--save", "v.rrd"], 2, ["--save: v.rrd exists already"],
+         {"v.rrd": "x"}),
+    Case("view: no router", ["view", "--save", "v.rrd", "--duration", "1"], 1,
+         [f"{NO_ROUTER}: no Zenoh router answers; start one (navpatch up)"],
+         env={"NAVPATCH_ZENOH__CONNECT": f'["{NO_ROUTER}"]'}, absent="v.rrd"),
+    Case("replay: --rerun not .rrd", ["replay", "--synthetic", "--out", "o", "--rerun", "r.txt"],
+         2, ["--rerun: must name a .rrd file"], absent="o"),
+    Case("sim demo: --rerun under a file", ["sim", "demo", "--out", "o", "--rerun", "f.txt/r.rrd"],
+         1, ["f.txt: --rerun must be a folder"], {"f.txt": "x"}, absent="o"),
 ]
 # fmt: on
 
@@ -179,6 +192,20 @@ def test_record_without_messages_fails_and_leaves_no_file(in_tmp: Path, monkeypa
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert status == 1 and err.startswith("error: r.mcap: no message arrived"), err
     assert not (in_tmp / "r.mcap").exists()
+
+
+def test_view_without_messages_fails_and_leaves_no_file(in_tmp: Path, monkeypatch, capsys):
+    port = free_port()
+    settings = ZenohSettings(mode="router", connect=[], listen=[f"tcp/127.0.0.1:{port}"])
+    router = zenoh.open(settings.to_zenoh())  # a router with nothing publishing
+    try:
+        monkeypatch.setenv("NAVPATCH_ZENOH__CONNECT", f'["tcp/127.0.0.1:{port}"]')
+        status = run_app(["view", "--save", "v.rrd", "--duration", "0.3"])
+    finally:
+        router.close()
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert status == 1 and err.startswith("error: v.rrd: no message arrived"), err
+    assert not (in_tmp / "v.rrd").exists()
 
 
 def navpatch(args: list[str], cwd: Path, **env: str) -> subprocess.Popen:
