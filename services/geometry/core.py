@@ -41,6 +41,7 @@ from navpatch.shared.view import view_change, view_of
 from .candidates import POINT_RANGE_LIMIT_M, frame_candidates
 from .cluster import Clusters, euclidean_clusters_many
 from .config import GeometryConfig
+from .extrinsics import camera_matrices, sensor_in_camera
 from .observations import Support, instance_message
 from .points import ProjectedPoints, project_lidar
 from .quality import admit, border_counts, modality_quality
@@ -175,13 +176,12 @@ def observe(
     """
     counters = Counter() if counters is None else counters
     T_map_base = pose_map_base.matrix()
-    T_base_cam = detections.camera_extrinsic.matrix()
-    T_cam_base = np.linalg.inv(T_base_cam)
+    T_base_cam, _ = camera_matrices(detections.camera_extrinsic)
     robot_xy = np.asarray(pose_map_base.translation[:2], dtype=np.float64)
 
     projected = None
     if lidar is not None and detections.detections:
-        T_cam_lidar = T_cam_base @ lidar.extrinsic.matrix()
+        T_cam_lidar = sensor_in_camera(detections.camera_extrinsic, lidar.extrinsic)
         projected = project_lidar(
             lidar.points, T_cam_lidar, detections.intrinsics, config.projection_min_z_m
         )
@@ -191,7 +191,7 @@ def observe(
             counters["depth_size_mismatch"] += 1
             depth = None
         else:
-            T_cam_depth = T_cam_base @ depth.extrinsic.matrix()
+            T_cam_depth = sensor_in_camera(detections.camera_extrinsic, depth.extrinsic)
     T_map_cam = T_map_base @ T_base_cam
     frame = _Frame(
         T_map_cam=T_map_cam,

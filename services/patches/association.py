@@ -20,8 +20,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 
-import numpy as np
-
 from navpatch.shared.grid import Region
 
 from .config import TOLERANCE, PatchConfig
@@ -72,6 +70,13 @@ def _bbox_gap_m(a: Region, b: Region) -> float:
     return math.hypot(gi, gj) * a.resolution_m
 
 
+def _same_resolution(a: float, b: float) -> bool:
+    """``np.isclose(a, b, rtol=1e-9)`` (atol 1e-8) on two floats, numpy's formula written out:
+    ``|a - b| <= atol + rtol * |b|`` for a finite b, or a == b; without the array conversions
+    that cost some 25 us a call, four times per instance and update."""
+    return a == b or (math.isfinite(b) and abs(a - b) <= 1e-8 + 1e-9 * abs(b))
+
+
 def match_tier(
     query: Region, reference: Region, config: PatchConfig
 ) -> tuple[MatchTier, float] | None:
@@ -81,7 +86,7 @@ def match_tier(
     """
     if query.is_empty or reference.is_empty or query.frame_id != reference.frame_id:
         return None
-    if not np.isclose(query.resolution_m, reference.resolution_m, rtol=1e-9):
+    if not _same_resolution(query.resolution_m, reference.resolution_m):
         return None
     gap = _bbox_gap_m(query, reference)
     if gap == 0.0:
