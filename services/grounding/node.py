@@ -8,6 +8,8 @@ Scaling: each worker (``--worker ID``) declares its liveliness token and heartbe
 peers' (``PeerWatch``) and keeps only its share of the frames (``WorkerRing``), filtered before
 the latest-only inbox so that another worker's frame never pushes its own out. Proposals go to
 every worker. On the in-process bus there is one worker and it takes every frame.
+Zenoh delivers every frame to every worker (5.53 MB/s each at 640x480, 6 Hz): measured, and
+kept over one-worker-per-frame routing, in docs/design.md (Scaling grounding).
 """
 
 from __future__ import annotations
