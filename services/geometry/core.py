@@ -181,17 +181,19 @@ def observe(
 
     projected = None
     if lidar is not None and detections.detections:
-        T_cam_lidar = sensor_in_camera(detections.camera_extrinsic, lidar.extrinsic)
+        T_cam_lidar, _ = sensor_in_camera(detections.camera_extrinsic, lidar.extrinsic)
         projected = project_lidar(
             lidar.points, T_cam_lidar, detections.intrinsics, config.projection_min_z_m
         )
-    T_cam_depth = None
+    T_cam_depth, depth_is_camera = None, False
     if depth is not None and detections.detections:
         if depth.depth_m.shape != (detections.image_height, detections.image_width):
             counters["depth_size_mismatch"] += 1
             depth = None
         else:
-            T_cam_depth = sensor_in_camera(detections.camera_extrinsic, depth.extrinsic)
+            T_cam_depth, depth_is_camera = sensor_in_camera(
+                detections.camera_extrinsic, depth.extrinsic
+            )
     T_map_cam = T_map_base @ T_base_cam
     frame = _Frame(
         T_map_cam=T_map_cam,
@@ -200,8 +202,9 @@ def observe(
         lidar=projected,
         depth=depth if T_cam_depth is not None else None,
         T_cam_depth=T_cam_depth,
-        depth_is_camera=T_cam_depth is not None and bool(np.array_equal(T_cam_depth, np.eye(4))),
-        map_bounded=bool(np.abs(T_map_cam[:2, 3]).max() <= MAP_LIMIT_M - _MAP_MARGIN_M),
+        depth_is_camera=T_cam_depth is not None and depth_is_camera,
+        map_bounded=max(abs(float(T_map_cam[0, 3])), abs(float(T_map_cam[1, 3])))
+        <= MAP_LIMIT_M - _MAP_MARGIN_M,
     )
     masks = [det.mask.to_array() for det in detections.detections]
     candidates = frame_candidates(

@@ -44,11 +44,14 @@ def camera_matrices(camera_extrinsic: Transform) -> tuple[np.ndarray, np.ndarray
     return hit[0], hit[1]
 
 
-def sensor_in_camera(camera_extrinsic: Transform, sensor_extrinsic: Transform) -> np.ndarray:
-    """T_cam_sensor = inv(T_base_cam) @ T_base_sensor."""
+def sensor_in_camera(
+    camera_extrinsic: Transform, sensor_extrinsic: Transform
+) -> tuple[np.ndarray, bool]:
+    """(T_cam_sensor = inv(T_base_cam) @ T_base_sensor, whether it is exactly the identity)."""
     key = b"sen" + _key(camera_extrinsic, sensor_extrinsic)
     hit = _cache.get(key)
     if hit is None:
         T_cam_base = camera_matrices(camera_extrinsic)[1]
-        hit = _kept(key, (T_cam_base @ sensor_extrinsic.matrix(),))
-    return hit[0]
+        T = T_cam_base @ sensor_extrinsic.matrix()
+        hit = _kept(key, (T, np.array(np.array_equal(T, np.eye(4)))))
+    return hit[0], bool(hit[1])

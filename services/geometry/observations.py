@@ -11,7 +11,6 @@ it is kept as it is; the model ends up the same (fields, values and fields set).
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,24 +38,41 @@ class Support:
     anchor_xy: np.ndarray | None
 
 
+def _unvalidated(fields: dict) -> RegionMsg:
+    """``RegionMsg.model_construct(**fields)`` for all seven fields, through pickle's
+    ``__setstate__``: the same instance state (fields, fields set, no extra, no private) without
+    ``model_construct``'s per-field loop (some 4 us against 1.5 us; held equal by a test)."""
+    msg = RegionMsg.__new__(RegionMsg)
+    msg.__setstate__(
+        {
+            "__dict__": fields,
+            "__pydantic_fields_set__": set(fields),
+            "__pydantic_extra__": None,
+            "__pydantic_private__": None,
+        }
+    )
+    return msg
+
+
 class _RegionMessages:
     """``RegionMsg`` of each region of one instance, encoded once per distinct region.
 
-    Built with ``model_construct``: the fields are exactly those ``RegionMsg.from_region``
-    computes, whose indices lie in the bounding box by construction, so the validator's scan of
-    them would only repeat what every receiving service does when it decodes the message. The
-    same region asked again gets a shallow copy of its first message (half the cost).
+    Built unvalidated, as ``model_construct`` builds them (``_unvalidated``): the fields are
+    exactly those ``RegionMsg.from_region`` computes, whose indices lie in the bounding box by
+    construction, so the validator's scan of them would only repeat what every receiving service
+    does when it decodes the message. A region asked again reuses its fields: the messages of
+    one region share their read-only indices.
     """
 
     def __init__(self) -> None:
-        self._done: dict[int, tuple[Region, RegionMsg]] = {}
+        self._done: dict[int, tuple[Region, dict]] = {}
 
     def __call__(self, region: Region | None) -> RegionMsg | None:
         if region is None or region.is_empty:
             return None
         entry = self._done.get(id(region))
         if entry is not None:  # a shallow copy: the same fields, the same read-only indices
-            return copy.copy(entry[1])
+            return _unvalidated(dict(entry[1]))
         # ``Region.bbox`` and ``RegionMsg.from_region``, cheaper: cells are sorted by key, so
         # by i first, and the flat index fits the cells' int32 below 2**31 cells
         i, j = region.cells[:, 0], region.cells[:, 1]
@@ -74,9 +90,8 @@ class _RegionMessages:
             indices=((j - j0) * w + (i - i0)).astype(np.uint32),
         )
         fields["indices"].setflags(write=False)  # shared by the messages of one region
-        msg = RegionMsg.model_construct(**fields)
-        self._done[id(region)] = (region, msg)  # keeps the id's region alive
-        return msg
+        self._done[id(region)] = (region, fields)  # keeps the id's region alive
+        return _unvalidated(dict(fields))
 
 
 def instance_message(

@@ -14,10 +14,13 @@ from hypothesis.extra.numpy import arrays
 
 from navpatch.services.geometry.candidates import POINT_RANGE_LIMIT_M, all_near, within_range
 from navpatch.services.geometry.cluster import euclidean_clusters
+from navpatch.services.geometry.extrinsics import camera_matrices, sensor_in_camera
+from navpatch.services.geometry.observations import _unvalidated
 from navpatch.services.geometry.points import depth_block, depth_candidates
 from navpatch.services.geometry.regions import add_region, percentile_linear
 from navpatch.shared.grid import Region
-from navpatch.shared.schemas import Intrinsics
+from navpatch.shared.messages import RegionMsg
+from navpatch.shared.schemas import Intrinsics, Transform
 
 SETTINGS = settings(deadline=None, max_examples=80)
 
@@ -138,3 +141,55 @@ def test_add_region_is_from_points(xy):
     got, want = add_region(xy, 0.05), Region.from_points(xy, 0.05)
     assert got.keys.tobytes() == want.keys.tobytes()
     assert got.cells.tobytes() == want.cells.tobytes()
+
+
+quaternion = st.one_of(
+    st.sampled_from([(0.0, 0.0, 0.0, 1.0), (0.5, -0.5, 0.5, -0.5)]),
+    st.tuples(*[st.floats(-1.0, 1.0)] * 4)
+    .filter(lambda q: sum(c * c for c in q) > 0.25)
+    .map(lambda q: tuple(c / math.sqrt(sum(v * v for v in q)) for c in q)),
+)
+translation = st.tuples(*[st.sampled_from([0.0, -0.0, 0.1, -0.25, 1.5])] * 3)
+
+
+@SETTINGS
+@given(translation, quaternion, translation, quaternion)
+def test_kept_extrinsics_are_the_computed_ones(t_cam, q_cam, t_sen, q_sen):
+    cam, sen = (
+        Transform(translation=t_cam, rotation=q_cam),
+        Transform(translation=t_sen, rotation=q_sen),
+    )
+    for _ in range(2):  # computed, then kept
+        T_base_cam, T_cam_base = camera_matrices(cam)
+        T_cam_sen, identity = sensor_in_camera(cam, sen)
+        assert T_base_cam.tobytes() == cam.matrix().tobytes()
+        assert T_cam_base.tobytes() == np.linalg.inv(cam.matrix()).tobytes()
+        want = np.linalg.inv(cam.matrix()) @ sen.matrix()
+        assert T_cam_sen.tobytes() == want.tobytes()
+        assert identity == bool(np.array_equal(want, np.eye(4)))
+        assert not T_cam_sen.flags.writeable
+
+
+def test_signed_zero_extrinsics_are_kept_apart():
+    plus = Transform(translation=(0.0, 0.0, 0.0))
+    minus = Transform(translation=(-0.0, 0.0, 0.0))
+    assert np.signbit(camera_matrices(minus)[0][0, 3])
+    assert not np.signbit(camera_matrices(plus)[0][0, 3])
+    _, identity = sensor_in_camera(plus, plus)
+    assert identity
+
+
+def test_unvalidated_region_message_is_model_construct():
+    fields = dict(
+        frame_id="map", resolution_m=0.05, i0=-3, j0=7, width=4, height=2,
+        indices=np.array([0, 5, 7], np.uint32),
+    )  # fmt: skip
+    got, want = _unvalidated(dict(fields)), RegionMsg.model_construct(**fields)
+    assert got == want and got.model_fields_set == want.model_fields_set
+    assert got.__pydantic_extra__ is None and got.__pydantic_private__ is None
+    assert encode_region(got) == encode_region(want)
+
+
+def encode_region(msg):
+    """The message's serialised form (what the codec packs)."""
+    return repr(msg.model_dump())
