@@ -117,7 +117,8 @@ def _support(
     if clusters.selects_all:  # the same C-ordered points that gathering them would copy
         selected = np.ascontiguousarray(cand_cam)
     else:
-        selected = cand_cam[clusters.labels == clusters.selected]
+        # ``compress``: the rows a boolean index takes, three times faster on (N, 3) points
+        selected = cand_cam.compress(clusters.labels == clusters.selected, axis=0)
     # ``transform_points`` on (N, 3) float64 points, without its conversions
     T = frame.T_map_cam
     points = selected @ T[:3, :3].T + T[:3, 3]
@@ -131,7 +132,8 @@ def _support(
                 return Support(modality, len(cand_cam), n_clu, None, None)
             xy = ground_xy(points)
     if det.action is not Action.ADD and cfg.floor_band_m is not None:  # SPEC: EXTEND shapes
-        xy = xy[points[:, 2] >= cfg.floor_band_m]  # ``off_floor``; the kept (x, y), contiguous
+        # ``off_floor``: the kept (x, y), a C-ordered copy as a boolean index gives
+        xy = xy.compress(points[:, 2] >= cfg.floor_band_m, axis=0)
         if len(xy) < cfg.min_selected_cluster_points:  # n_clu and q stay the cluster's
             counters["cluster_on_floor"] += 1
             return Support(modality, len(cand_cam), n_clu, None, None)
