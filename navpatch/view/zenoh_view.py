@@ -5,8 +5,8 @@ credentials as the services (``NavPatchSettings.zenoh``: user, password file, TL
 to one robot's keys; it publishes nothing. Where the stream goes:
 
 * ``spawn`` (default): the native viewer, started by the ``rerun`` executable of rerun-sdk;
-* ``web``: a gRPC server for the recording and the web viewer on localhost, both by Rerun, the
-  address printed (open it in a browser);
+* ``web``: Rerun's gRPC server for the recording and its web viewer, on 127.0.0.1 (a child
+  process, ``Target``), the address printed (open it in a browser);
 * ``save``: an .rrd file, no viewer.
 
 The static map is read from the configuration's ``fusion.map_yaml`` (as fusion reads it) when
@@ -18,6 +18,9 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
+import socket
+import subprocess
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -30,25 +33,67 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class Target:
-    """Where the recording goes: one of ``save`` (a path), ``web`` or the native viewer."""
+    """Where the recording goes: one of ``save`` (a path), ``web`` or the native viewer.
+
+    ``web`` runs Rerun's own server as a child process (``rerun --serve-web``),
+    bound to 127.0.0.1: the SDK's in-process servers listen on every interface, and a view of
+    a robot's map is nobody else's business. ``close`` stops it."""
 
     save: Path | None = None
     web: bool = False
     web_port: int = 9090
     grpc_port: int = 9876
+    server: subprocess.Popen | None = None
 
     def open(self, stream, on_url: Callable[[str], None]) -> None:
         """Connect ``stream`` to its sink; ``on_url`` hears the web viewer's address."""
-        import rerun as rr
-
         if self.save is not None:
             stream.save(self.save)
         elif self.web:
-            grpc = stream.serve_grpc(grpc_port=self.grpc_port)
-            rr.serve_web_viewer(web_port=self.web_port, open_browser=False, connect_to=grpc)
+            grpc = f"rerun+http://127.0.0.1:{self.grpc_port}/proxy"
+            cmd = [rerun_executable(), "--serve-web", "--bind", "127.0.0.1"]
+            cmd += ["--port", str(self.grpc_port), "--web-viewer-port", str(self.web_port)]
+            env = {**os.environ, "RUST_LOG": os.environ.get("RUST_LOG", "warn")}
+            self.server = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, env=env)
+            _wait_listening(self.grpc_port, self.server)
+            stream.connect_grpc(grpc)
             on_url(f"http://127.0.0.1:{self.web_port}/?url={grpc}")
         else:
             stream.spawn(port=self.grpc_port)
+
+    def close(self) -> None:
+        if self.server is not None and self.server.poll() is None:
+            self.server.terminate()
+            try:
+                self.server.wait(5)
+            except subprocess.TimeoutExpired:
+                self.server.kill()
+                self.server.wait()
+
+
+def rerun_executable() -> str:
+    """The viewer binary that rerun-sdk ships (``rerun_cli/rerun``; ``$RERUN_CLI_PATH`` wins),
+    run directly: ``python -m rerun_cli`` would start it as a grandchild that outlives a
+    terminate."""
+    import rerun_cli
+
+    return os.environ.get("RERUN_CLI_PATH") or str(Path(rerun_cli.__file__).with_name("rerun"))
+
+
+def _wait_listening(port: int, proc: subprocess.Popen, timeout_s: float = 30.0) -> None:
+    """Until something accepts connections on 127.0.0.1:``port``; fail if ``proc`` dies first."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        if proc.poll() is not None:
+            raise RuntimeError(
+                f"the Rerun web server exited ({proc.returncode}); port {port} taken?"
+            )
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"the Rerun web server is not listening on {port}")
+        time.sleep(0.05)
 
 
 async def open_bus(zenoh_settings, wait_s: float, stop: asyncio.Event):
@@ -95,6 +140,7 @@ async def view_over_zenoh(
         stream = new_stream(f"navpatch view of {settings.robot_id}")
         target.open(stream, on_url)
     except BaseException:
+        target.close()
         await bus.close()
         raise
     sink = RerunSink(stream, Keys(settings.robot_id))
@@ -109,6 +155,7 @@ async def view_over_zenoh(
     finally:
         await bus.close()
         sink.close()
+        target.close()
     return sink
 
 
