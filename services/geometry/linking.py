@@ -103,7 +103,8 @@ class _Voxels:
 
     def lookup(self, src: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(a, b): voxel pairs with b the voxel at ``offset`` from voxel a in ``src``, if any."""
-        step = (offsets @ self.strides).T.take(self.group.take(src), axis=0)  # (len(src), K)
+        # (len(src), K) key steps; (G, K) built C-ordered, whose rows ``take`` gathers fast
+        step = (self.strides.T @ offsets.T).take(self.group.take(src), axis=0)
         q = (self.keys.take(src)[:, None] + step).reshape(-1)
         if self._grid is not None:
             found = self._grid.take(q)
