@@ -7,7 +7,9 @@ candidates per modality; then the clusters of every candidate set of the frame i
 (camera frame, distances to the camera; one pass because the voxel search costs mostly its fixed
 overhead, see ``linking``); then per detection, region per action in the map (REMOVE from LiDAR
 only) -> quality -> admission. Frame-wide work is done once: the scan is transformed and
-projected once, and a depth image aligned to the camera needs no transform at all. The set
+projected once, the depth pixels of every mask are back-projected in one pass (``candidates``),
+a depth image aligned to the camera needs no transform at all, and the extrinsics' matrices are
+computed once per distinct extrinsic (``extrinsics``). The set
 also says how far the frame's camera view (synced pose, then the camera extrinsic) lies from the
 view of the VLM image its proposals came from (``view_change``, ``shared.view``), so that
 navpatch-plus can tell a stale phrase. ``GeometryCore`` wraps it with ``FrameSync``: each push
