@@ -6,7 +6,9 @@ so that ``navpatch --help`` and every other command work without the ``view`` ex
 
 from __future__ import annotations
 
+import os
 import signal
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -31,6 +33,13 @@ def _require_rerun(what: str = "navpatch view") -> None:
         import rerun  # noqa: F401
     except ImportError:
         raise UserError(f"{what} needs rerun-sdk; {EXTRA_HINT}") from None
+
+
+def has_display() -> bool:
+    """Whether a native window can open here (on Linux: an X11 or Wayland display is set)."""
+    if not sys.platform.startswith("linux"):
+        return True
+    return any(os.environ.get(v) for v in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"))
 
 
 def check_rerun_file(path: Path | None, option: str = "--rerun") -> None:
@@ -87,6 +96,8 @@ def view(
         )
     check_rerun_file(save, "--save")
     _require_rerun()
+    if save is None and not web and not has_display():
+        raise UserError("no display for the native viewer; use --web (a browser) or --save F.rrd")
     from navpatch.view.zenoh_view import Target, view_over_zenoh
 
     setup_logging("WARNING")

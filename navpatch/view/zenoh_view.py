@@ -58,8 +58,10 @@ class Target:
             _wait_listening(self.grpc_port, self.server)
             stream.connect_grpc(grpc)
             on_url(f"http://127.0.0.1:{self.web_port}/?url={grpc}")
-        else:
-            stream.spawn(port=self.grpc_port)
+        else:  # the viewer of this environment, not whatever `rerun` PATH finds (or none)
+            import rerun as rr
+
+            rr.spawn(port=self.grpc_port, executable_path=rerun_executable(), recording=stream)
 
     def close(self) -> None:
         if self.server is not None and self.server.poll() is None:

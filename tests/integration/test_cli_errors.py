@@ -208,6 +208,17 @@ def test_view_without_messages_fails_and_leaves_no_file(in_tmp: Path, monkeypatc
     assert not (in_tmp / "v.rrd").exists()
 
 
+def test_view_without_a_display_says_what_to_use(in_tmp: Path, monkeypatch, capsys):
+    for var in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"):
+        monkeypatch.delenv(var, raising=False)
+    status = run_app(["view", "--connect", NO_ROUTER])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert status == 1 and len(err) == 1, err
+    assert (
+        err[0] == "error: no display for the native viewer; use --web (a browser) or --save F.rrd"
+    )
+
+
 def navpatch(args: list[str], cwd: Path, **env: str) -> subprocess.Popen:
     full = {**os.environ, "NAVPATCH_CONFIG": "", **env}
     cmd = [sys.executable, "-c", "from navpatch.cli import app; app(prog_name='navpatch')", *args]
