@@ -3,7 +3,8 @@ back with Rerun's dataframe API (``rrdkit``). Checked against what the pipeline 
 replay's ``Recording``) and the scenario: the entity paths, one row per message per frame
 (camera, detections, patch sets with one label per patch, every patch event), the costmap's
 cells against the pipeline's final costmap bytes (through the bridge's own OccupancyGrid) and
-its place in the map, the static map, sensor time as the timeline."""
+its place in the map, the static map, sensor time as the timeline; and a rosbag2 replay
+recorded the same way."""
 
 from __future__ import annotations
 
@@ -103,3 +104,19 @@ def test_static_map_beneath(replayed):
     np.testing.assert_array_equal(cells, cost_to_occupancy(static.costs).view(np.uint8))
     z = view.static_value(f"/{L.STATIC_MAP}", "GridMap:translation")[2]
     assert z < view.rows(f"/{L.COSTMAP}")[-1]["GridMap:translation"][0][2]  # beneath
+
+
+def test_bag_replay_recorded_too(tmp_path, synthetic):
+    """``replay BAG --rerun``: the same view of a rosbag2's frames (20 frames, in process)."""
+    from navpatch.replay import replay_bag
+    from navpatch.services.bridge.config import RosInputTopics
+    from navpatch.services.bridge.ros.bag import write_sensor_bag
+
+    _, _, config_path, frames = synthetic
+    bag = write_sensor_bag(tmp_path / "bag", frames[:20], RosInputTopics(), storage="sqlite3")
+    _, rec = replay_bag(bag, tmp_path / "out", config=config_path, rerun=tmp_path / "bag.rrd")
+    view = Recording(tmp_path / "bag.rrd")
+    assert len(view.rows(f"/{L.CAMERA_IMAGE}")) == len(view.rows(f"/{L.ROBOT}")) == 20
+    final = rec.final_costmap
+    last = [r for r in view.rows(f"/{L.COSTMAP}") if r["t"] <= final.stamp + 1e-9][-1]
+    np.testing.assert_array_equal(grid_values(last), cost_to_occupancy(final.data).view(np.uint8))
