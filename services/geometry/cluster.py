@@ -81,12 +81,23 @@ def _select(p: np.ndarray, labels: np.ndarray, dist: np.ndarray, min_points: int
             return Clusters(kept, sizes, np.zeros(0), -1)
         sel = kept >= 0
         lab, dist = kept[sel], dist[sel]
+        if k == 1:  # one kept cluster: the key below is its distances, the median theirs
+            ds = np.partition(dist, ((dist.size - 1) // 2, dist.size // 2))
+            median = 0.5 * (ds[(dist.size - 1) // 2] + ds[dist.size // 2])
+            return Clusters(kept, sizes, np.array([median]), 0)
     # sort by (cluster, distance) with one float key: distances lie in [0, max + 1)
     ds = dist[np.argsort(lab * (float(dist.max()) + 1.0) + dist)]
-    starts = np.cumsum(sizes) - sizes
-    medians = 0.5 * (ds[starts + (sizes - 1) // 2] + ds[starts + sizes // 2])
-    best = int(np.lexsort((np.arange(k), -sizes, medians))[0]) if k > 1 else 0
-    return Clusters(kept, sizes, medians, best)
+    # the medians and the selection on the few kept clusters in plain Python: the same float
+    # sums and halvings, and min over (median, -size, id) is what the lexsort's first entry is
+    lo_hi, start = [], 0
+    for n_c in sizes.tolist():
+        lo_hi += (start + (n_c - 1) // 2, start + n_c // 2)
+        start += n_c
+    pairs = ds.take(lo_hi).tolist()
+    medians = [0.5 * (a + b) for a, b in zip(pairs[::2], pairs[1::2], strict=True)]
+    size = sizes.tolist()
+    best = min(range(k), key=lambda c: (medians[c], -size[c], c))
+    return Clusters(kept, sizes, np.array(medians, dtype=np.float64), best)
 
 
 def euclidean_clusters_many(

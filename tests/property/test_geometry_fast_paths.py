@@ -11,6 +11,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
+from scipy.sparse.csgraph import connected_components
 
 from navpatch.services.geometry.candidates import POINT_RANGE_LIMIT_M, all_near, within_range
 from navpatch.services.geometry.cluster import euclidean_clusters
@@ -193,3 +194,36 @@ def test_unvalidated_region_message_is_model_construct():
 def encode_region(msg):
     """The message's serialised form (what the codec packs)."""
     return repr(msg.model_dump())
+
+
+@SETTINGS
+@given(
+    arrays(
+        np.float64,
+        st.tuples(st.integers(1, 60), st.just(3)),
+        elements=st.floats(min_value=0.5, max_value=1.5),
+    ),
+    st.sampled_from([0.05, 0.12, 0.3]),
+    st.integers(min_value=1, max_value=6),
+)
+def test_selection_is_the_nearest_kept_cluster(points, distance_m, min_points):
+    # independent reference: components of the brute-force link graph, clusters under
+    # min_points dropped, the smallest median distance to the camera (then the larger) selected
+    diff = points[:, None, :] - points[None, :, :]
+    d2 = diff[..., 0] ** 2 + diff[..., 1] ** 2 + diff[..., 2] ** 2
+    _, comp = connected_components(d2 <= distance_m * distance_m, directed=False)
+    dist = np.sqrt((points * points).sum(axis=1))
+    kept = [np.flatnonzero(comp == c) for c in np.unique(comp)]
+    kept = [m for m in kept if m.size >= min_points]
+    c = euclidean_clusters(points, distance_m, min_points)
+    if not kept:
+        assert c.selected == -1 and c.selected_size == 0
+        return
+    medians = [float(np.median(dist[m])) for m in kept]
+    best = min(range(len(kept)), key=lambda i: (medians[i], -kept[i].size))
+    top = (medians[best], kept[best].size)
+    ties = [i for i, m in enumerate(kept) if (medians[i], m.size) == top]
+    assert c.selected_size == kept[best].size
+    assert c.median_distance_m[c.selected] == medians[best]
+    if len(ties) == 1:
+        assert c.selected_indices.tolist() == kept[best].tolist()
