@@ -29,6 +29,9 @@ from pathlib import Path
 from navpatch.shared.keys import Keys
 
 log = logging.getLogger(__name__)
+SERVER_MEMORY_LIMIT = "1GiB"
+"""What the web server keeps for a browser that opens late (the oldest dropped beyond): about
+an hour of the synthetic replay's stream (JPEG frames at 6 Hz dominate it)."""
 
 
 @dataclass
@@ -53,6 +56,7 @@ class Target:
             grpc = f"rerun+http://127.0.0.1:{self.grpc_port}/proxy"
             cmd = [rerun_executable(), "--serve-web", "--bind", "127.0.0.1"]
             cmd += ["--port", str(self.grpc_port), "--web-viewer-port", str(self.web_port)]
+            cmd += ["--server-memory-limit", SERVER_MEMORY_LIMIT]
             env = {**os.environ, "RUST_LOG": os.environ.get("RUST_LOG", "warn")}
             self.server = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, env=env)
             _wait_listening(self.grpc_port, self.server)
