@@ -73,7 +73,7 @@ def _bbox_gap_m(a: Region, b: Region) -> float:
 def _same_resolution(a: float, b: float) -> bool:
     """``np.isclose(a, b, rtol=1e-9)`` (atol 1e-8) on two floats, numpy's formula written out:
     ``|a - b| <= atol + rtol * |b|`` for a finite b, or a == b; without the array conversions
-    that cost some 25 us a call, four times per instance and update."""
+    that cost some 25 us a call, once per same-category query and instance of an update."""
     return a == b or (math.isfinite(b) and abs(a - b) <= 1e-8 + 1e-9 * abs(b))
 
 
