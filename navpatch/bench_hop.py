@@ -56,6 +56,8 @@ SIZES = {"2kB": 160, "240kB": 20_000}
 """Payload label -> LiDAR points of the message (12 bytes each, plus a 200-byte envelope)."""
 ROLES = ("bare", "bus")
 STAMP = struct.Struct("<d")
+ACK = struct.Struct("<dd")
+"""An ack: the sample's send time (which sample it answers) and its one-way latency, s."""
 
 
 def _keys(prefix: str, role: str) -> tuple[str, str]:
@@ -90,7 +92,8 @@ def _bare_receiver(endpoint: str, prefix: str) -> None:
         def on_sample(sample: zenoh.Sample) -> None:
             payload = sample.payload.to_bytes()
             now = time.perf_counter()
-            pub.put(STAMP.pack(now - STAMP.unpack_from(payload)[0]))
+            sent = STAMP.unpack_from(payload)[0]
+            pub.put(ACK.pack(sent, now - sent))
 
         session.declare_subscriber(data, on_sample)
         _until_stdin_closes()
@@ -108,7 +111,7 @@ class HopSink(Service):
         self.on(data, LidarScan, self.on_scan)
 
     def on_scan(self, msg: LidarScan) -> None:
-        self._ack.put(STAMP.pack(time.perf_counter() - msg.stamp))
+        self._ack.put(ACK.pack(msg.stamp, time.perf_counter() - msg.stamp))
 
 
 async def _bus_receiver(endpoint: str, prefix: str) -> None:
@@ -132,27 +135,32 @@ async def _bus_receiver(endpoint: str, prefix: str) -> None:
 
 
 class _Acks:
-    """The latest ack of each receiver, handed from Zenoh's thread to a future in the loop."""
+    """Each receiver's ack of the sample in flight, handed from Zenoh's thread to a future in the
+    loop; an ack of an earlier sample (one that timed out) is ignored."""
 
     def __init__(self, loop: asyncio.AbstractEventLoop):
         self.loop = loop
-        self.waiting: dict[str, asyncio.Future] = {}
+        self.waiting: dict[str, tuple[float, asyncio.Future]] = {}
 
     def callback(self, role: str):
         def on_sample(sample: zenoh.Sample) -> None:
-            value = STAMP.unpack(sample.payload.to_bytes())[0]
+            sent, latency = ACK.unpack(sample.payload.to_bytes())
             with contextlib.suppress(RuntimeError):
-                self.loop.call_soon_threadsafe(self._resolve, role, value)
+                self.loop.call_soon_threadsafe(self._resolve, role, sent, latency)
 
         return on_sample
 
-    def _resolve(self, role: str, value: float) -> None:
-        fut = self.waiting.pop(role, None)
-        if fut is not None and not fut.done():
-            fut.set_result(value)
+    def _resolve(self, role: str, sent: float, latency: float) -> None:
+        expected, fut = self.waiting.get(role, (None, None))
+        if fut is not None and sent == expected and not fut.done():
+            del self.waiting[role]
+            fut.set_result(latency)
 
-    def expect(self, role: str) -> asyncio.Future:
-        fut = self.waiting[role] = self.loop.create_future()
+    def expect(self, role: str, sent: float) -> asyncio.Future:
+        """The future of the ack of the sample sent at ``sent`` (registered before the loop can
+        run the ack's callback: this runs in the loop, right after the put)."""
+        fut = self.loop.create_future()
+        self.waiting[role] = (sent, fut)
         return fut
 
 
@@ -186,19 +194,20 @@ async def _hop(samples: int, warmup: int, gap_s: float) -> dict[str, Any]:
         msgs = {label: scan(n) for label, n in SIZES.items()}
         sizes = {label: len(encode(m)) for label, m in msgs.items()}
 
-        def send(role: str, label: str) -> None:
+        def send(role: str, label: str) -> float:
+            sent = time.perf_counter()
             if role == "bare":
                 buf = bytearray(sizes[label])
-                STAMP.pack_into(buf, 0, time.perf_counter())
+                STAMP.pack_into(buf, 0, sent)
                 bare.put(buf)
             else:
                 msg = msgs[label]
-                msg.stamp = time.perf_counter()  # the send time; encoding is part of the hop
+                msg.stamp = sent  # the send time; encoding is part of the hop
                 out.put(msg)
+            return sent
 
         async def sample(role: str, label: str, timeout_s: float) -> float | None:
-            fut = acks.expect(role)
-            send(role, label)
+            fut = acks.expect(role, send(role, label))
             try:
                 return await asyncio.wait_for(fut, timeout_s)
             except TimeoutError:
