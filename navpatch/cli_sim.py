@@ -64,7 +64,7 @@ def bench_ablation(
         int | None, typer.Option(help="evaluation seed base (default: the error models' file)")
     ] = None,
     configs: Annotated[
-        str | None, typer.Option(help="comma-separated configurations (default: all five)")
+        str | None, typer.Option(help="comma-separated configurations (default: all six)")
     ] = None,
     timeout_s: Annotated[
         float, typer.Option(help="per-trial timeout, sim seconds")
