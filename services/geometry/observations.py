@@ -39,19 +39,8 @@ class Support:
 
 
 def _unvalidated(fields: dict) -> RegionMsg:
-    """``RegionMsg.model_construct(**fields)`` for all seven fields, through pickle's
-    ``__setstate__``: the same instance state (fields, fields set, no extra, no private) without
-    ``model_construct``'s per-field loop (some 4 us against 1.5 us; held equal by a test)."""
-    msg = RegionMsg.__new__(RegionMsg)
-    msg.__setstate__(
-        {
-            "__dict__": fields,
-            "__pydantic_fields_set__": set(fields),
-            "__pydantic_extra__": None,
-            "__pydantic_private__": None,
-        }
-    )
-    return msg
+    """A ``RegionMsg`` of fields computed by ``RegionMsg.from_region``, not validated again."""
+    return RegionMsg.model_construct(**fields)
 
 
 class _RegionMessages:

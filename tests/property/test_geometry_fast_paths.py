@@ -16,11 +16,9 @@ from scipy.sparse.csgraph import connected_components
 from navpatch.services.geometry.candidates import POINT_RANGE_LIMIT_M, all_near, within_range
 from navpatch.services.geometry.cluster import euclidean_clusters
 from navpatch.services.geometry.extrinsics import camera_matrices, sensor_in_camera
-from navpatch.services.geometry.observations import _unvalidated
 from navpatch.services.geometry.points import depth_block, depth_candidates
 from navpatch.services.geometry.regions import add_region, percentile_linear
 from navpatch.shared.grid import Region
-from navpatch.shared.messages import RegionMsg
 from navpatch.shared.schemas import Intrinsics, Transform
 
 SETTINGS = settings(deadline=None, max_examples=80)
@@ -178,22 +176,6 @@ def test_signed_zero_extrinsics_are_kept_apart():
     assert not np.signbit(camera_matrices(plus)[0][0, 3])
     _, identity = sensor_in_camera(plus, plus)
     assert identity
-
-
-def test_unvalidated_region_message_is_model_construct():
-    fields = dict(
-        frame_id="map", resolution_m=0.05, i0=-3, j0=7, width=4, height=2,
-        indices=np.array([0, 5, 7], np.uint32),
-    )  # fmt: skip
-    got, want = _unvalidated(dict(fields)), RegionMsg.model_construct(**fields)
-    assert got == want and got.model_fields_set == want.model_fields_set
-    assert got.__pydantic_extra__ is None and got.__pydantic_private__ is None
-    assert encode_region(got) == encode_region(want)
-
-
-def encode_region(msg):
-    """The message's serialised form (what the codec packs)."""
-    return repr(msg.model_dump())
 
 
 @SETTINGS
