@@ -72,6 +72,13 @@ class Keys:
     def occupancy_grid(self) -> str:
         return self.key("bridge", "costmap")
 
+    # the simulator's
+    @property
+    def sim_truth(self) -> str:
+        """The trial's world ground truth (``SimTruth``), once a trial; not the truth link's
+        per-frame ``sim/truth`` (``navpatch.sim.truth_link``)."""
+        return self.key("sim", "ground_truth")
+
     # health
     def heartbeat(self, service: str, worker: str = "0") -> str:
         return self.key("health", service, worker)

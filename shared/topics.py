@@ -8,6 +8,8 @@ where the newest sample matters), and each subscribing service's inbox (``capaci
 table (``Service.on_topic``, ``Service.output_topic``); the tests, the routers' access-control rules
 (``deploy/zenoh/*.json5``, checked by ``tests/unit/test_topics.py``) and the documentation's topic
 table are held to it. "sensors" is the robot's sensor drivers (or the bridge's ROS ingest).
+``SIM_TOPICS`` are the simulator's edges: they exist only on a trial's own loopback router, so no
+deployment's router lets anyone put them (the same test holds that).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from .messages import (
     Pose,
     ProposalSet,
     RgbImage,
+    SimTruth,
 )
 from .schemas import Message
 
@@ -84,7 +87,13 @@ TOPICS: tuple[Topic, ...] = (
 """Every data edge; heartbeats (``health/<service>/<worker>``) and liveliness tokens
 (``alive/<service>/<worker>``) are every service's own and built by ``Keys``."""
 
-BY_NAME: dict[str, Topic] = {t.name: t for t in TOPICS}
+SIM_TOPICS: tuple[Topic, ...] = (
+    _t("sim_truth", "sim/ground_truth", SimTruth, ("sim",), True),
+)  # fmt: skip
+"""The simulator's edges: its world's ground truth, published once a trial through a cache that a
+late joiner queries (``navpatch.sim.ground_truth``); the view subscribes it."""
+
+BY_NAME: dict[str, Topic] = {t.name: t for t in TOPICS + SIM_TOPICS}
 
 
 def topic(name: str) -> Topic:

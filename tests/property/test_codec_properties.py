@@ -29,6 +29,9 @@ from navpatch.shared.messages import (
     ProposalSet,
     RegionMsg,
     RgbImage,
+    SimTruth,
+    TruthObject,
+    TruthShape,
 )
 from navpatch.shared.schemas import Intrinsics, Transform
 
@@ -96,6 +99,25 @@ def patches(draw):
         committed_at=draw(stamps),
         updated_at=draw(stamps),
         expires_at=draw(stamps),
+    )
+
+
+@st.composite
+def truth_shapes(draw):
+    if draw(st.booleans()):
+        return TruthShape(center_m=(draw(coord), draw(coord)), radius_m=draw(st.floats(0.01, 10)))
+    n = draw(st.integers(3, 8))
+    return TruthShape(polygon_m=draw(hnp.arrays(np.float64, (n, 2), elements=coord)))
+
+
+@st.composite
+def truth_objects(draw):
+    return TruthObject(
+        name=draw(names),
+        category=draw(names),
+        action=draw(st.none() | st.sampled_from(["ADD", "REMOVE", "EXTEND"])),
+        footprint=draw(truth_shapes()),
+        keepout=draw(st.lists(truth_shapes(), max_size=2)),
     )
 
 
@@ -212,6 +234,10 @@ def messages(draw):
         return Costmap(**base, seq=1, grid=grid, data=draw(hnp.arrays(np.uint8, (h, w))))
     if kind == OccupancyGrid.SCHEMA:
         return OccupancyGrid(**base, seq=1, grid=grid, data=draw(hnp.arrays(np.int8, (h, w))))
+    if kind == SimTruth.SCHEMA:
+        return SimTruth(
+            **base, layout=draw(names), objects=draw(st.lists(truth_objects(), max_size=3))
+        )
     assert kind == Heartbeat.SCHEMA
     return Heartbeat(
         **base,

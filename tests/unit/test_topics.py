@@ -1,6 +1,8 @@
 """The topic table (``shared.topics``) is the one statement of the graph's edges: the nodes declare
 exactly its subscriptions and outputs, the routers' access-control rules let exactly its
-publishers (and nobody else) put on each key, and docs/design.md's service table lists its keys."""
+publishers (and nobody else) put on each key, and nobody at all on the simulator's own keys
+(``SIM_TOPICS``: a trial's loopback router carries them, no deployment does), and
+docs/design.md's service table lists its keys."""
 
 from __future__ import annotations
 
@@ -15,15 +17,16 @@ from navpatch.nodes import SERVICES, build_node
 from navpatch.settings import load_settings
 from navpatch.shared.bus import InprocBus
 from navpatch.shared.keys import Keys
-from navpatch.shared.topics import TOPICS, inputs_of, outputs_of
+from navpatch.shared.topics import SIM_TOPICS, TOPICS, inputs_of, outputs_of
 
 ROOT = Path(__file__).resolve().parents[2]
 K = Keys("robot0")
 
 
 def test_every_topic_key_is_the_one_keys_builds():
-    assert len({t.path for t in TOPICS}) == len(TOPICS)
-    for t in TOPICS:
+    every = TOPICS + SIM_TOPICS
+    assert len({t.path for t in every}) == len({t.name for t in every}) == len(every)
+    for t in every:
         assert t.key(K) == getattr(K, t.name)
 
 
@@ -94,6 +97,13 @@ def test_robot_router_lets_exactly_each_topics_publishers_put():
     for service in SERVICES:
         for key in (K.heartbeat(service), K.liveliness(service)):
             assert may_put("robot", key) == {ROBOT_SUBJECT.get(service, service)}, key
+
+
+def test_no_router_lets_anyone_put_the_simulators_keys():
+    for t in SIM_TOPICS:
+        assert t.publishers == ("sim",) and not t.subscribers  # the view is no service
+        for router in ("robot", "edge"):
+            assert may_put(router, t.key(K)) == set(), (router, t.path)
 
 
 def test_edge_router_lets_in_what_the_edge_services_publish_and_read():
