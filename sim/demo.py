@@ -87,7 +87,13 @@ def run_demo(
     with Progress(*columns, TimeElapsedColumn(), *eta, console=console, transient=False) as bar:
         task = bar.add_task(f"{layout} over {transport}", total=timeout_s, info="starting services")
 
+        told: list[str] = []  # the router, said once: a live `navpatch view` joins it
+
         def on_step(t: float, status: dict[str, Any]) -> None:
+            if status.get("router") and not told:
+                told.append(status["router"])
+                join = f"--connect {status['router']} --config {out / 'config.yaml'}"
+                bar.console.print(f"live view: navpatch view {join}", markup=False)
             nav = NAV_WORDS.get(str(status["nav"]), str(status["nav"]))
             info = f"sim {t:5.1f} s  frames {status['frames']}  patch events {status['events']}"
             bar.update(task, completed=t, info=f"{info}  {nav}")

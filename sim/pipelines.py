@@ -146,6 +146,8 @@ class Tap:
 class InprocPipeline:
     """Every service node on one in-process bus; a step is settled when the bus has drained."""
 
+    endpoint = None  # no router: nothing joins an in-process trial
+
     def __init__(self, loop: ClosedLoop):
         self.loop = loop
         self.truth = TruthStore()
@@ -230,6 +232,11 @@ class ZenohPipeline:
         self.truth = TruthPublisher(
             self.bus.publisher(truth_key(lp.keys.robot), block_on_congestion=True)
         )
+
+    @property
+    def endpoint(self) -> str | None:
+        """The trial's router, which ``navpatch view --connect`` joins (None before start)."""
+        return self.up.endpoint if self.up is not None else None
 
     async def _until(self, missing: Callable[[], list[str]], what: str, cancel=None) -> None:
         """Wait until ``missing()`` is empty; fail at once when a service died (and with

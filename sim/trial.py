@@ -56,6 +56,7 @@ from .backends import ZENOH_TRUTH
 from .collision import ShapeSet, check
 from .error_models import load_error_models
 from .follower import NavigationController, NavStatus
+from .ground_truth import publish_ground_truth
 from .layout import load_layout
 from .metrics import GroundTruthObject, TrialRecord
 from .pipelines import PIPELINES, Due
@@ -117,16 +118,20 @@ class ClosedLoop:
     async def run(self) -> TrialResult:
         pipe = PIPELINES[self.transport](self)
         with rerun_view(self.rerun, self.settings) as view:
+            truth = None
             try:
                 await pipe.start()
                 if view is not None:
                     await self._attach_view(view, pipe.bus)
+                truth = publish_ground_truth(pipe.bus, self.keys, self.world)  # once, kept
                 t0 = time.perf_counter()
                 outcome = await self._loop(pipe)
                 wall = time.perf_counter() - t0
                 counters = await pipe.counters(outcome["clock"])
                 service_ms = pipe.service_ms()
             finally:
+                if truth is not None:
+                    truth.close()
                 await pipe.stop()
         record = TrialRecord(
             intrusions=tuple(outcome["log"].intrusions),
@@ -174,11 +179,8 @@ class ClosedLoop:
         )
 
     async def _attach_view(self, view, bus) -> None:
-        """The Rerun view of ``--rerun``: the ground truth once, then the pipeline's topics."""
-        w = self.world
-        objects = [(o.name, o.action and o.action.value, fp)
-                   for o, fp in zip(w.objects, w.footprints, strict=True)]  # fmt: skip
-        view.log_truth(objects, [z for zones in w.keepout.values() for z in zones])
+        """The Rerun view of ``--rerun``: the pipeline's topics and the ground truth (published
+        once the view is attached, as a ``navpatch view`` of the run hears it)."""
         view.attach(bus)
         if self.transport == "zenoh":
             await asyncio.sleep(0.2)  # its subscriptions reach the router before the first frame
@@ -286,7 +288,8 @@ class ClosedLoop:
             else:
                 no_path_since = None
             if self.on_step is not None:
-                self.on_step(t, {"frames": seq, "events": len(tap.events), "nav": nav.status})
+                status = {"frames": seq, "events": len(tap.events), "nav": nav.status}
+                self.on_step(t, status | {"router": pipe.endpoint})
             if nav.status is NavStatus.REACHED:
                 ended_by = "goal"
                 break

@@ -20,7 +20,6 @@ Choices, and why:
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
 
 import cv2
 import numpy as np
@@ -39,6 +38,8 @@ from navpatch.shared.messages import (
     Pose,
     ProposalSet,
     RgbImage,
+    SimTruth,
+    TruthShape,
 )
 from navpatch.shared.schemas import Transform
 
@@ -267,29 +268,28 @@ def heartbeat(hb: Heartbeat) -> list[Entry]:
     ]
 
 
-def outline(shape, steps: int = 32) -> np.ndarray:
-    """A ground-truth shape's outline, closed: a polygon (N, 2) or a disc (``x``, ``y``,
-    ``radius``)."""
-    if hasattr(shape, "radius"):
+def outline(shape: TruthShape, steps: int = 32) -> np.ndarray:
+    """A ground-truth shape's outline, closed: its polygon (N, 2), or its disc as ``steps``
+    chords."""
+    if shape.polygon_m is None:
         a = np.linspace(0.0, 2 * math.pi, steps + 1)
-        return np.column_stack(
-            [shape.x + shape.radius * np.cos(a), shape.y + shape.radius * np.sin(a)]
-        )
-    poly = np.asarray(shape, float).reshape(-1, 2)
-    return np.vstack([poly, poly[:1]])
+        (x, y), r = shape.center_m, shape.radius_m
+        return np.column_stack([x + r * np.cos(a), y + r * np.sin(a)])
+    return np.vstack([shape.polygon_m, shape.polygon_m[:1]])
 
 
-def truth(
-    objects: Sequence[tuple[str, str | None, object]], keepout: Iterable[object]
-) -> list[Entry]:
+def truth(msg: SimTruth) -> list[Entry]:
     """The simulator's ground truth: each object's footprint labelled ``name (ACTION)`` in its
-    action's colour (grey for a distractor), and the keep-out zones (logged once, as static)."""
+    action's colour (grey for a distractor), and every keep-out zone (logged once, as static)."""
     strips, colours, labels = [], [], []
-    for name, action, shape in objects:
-        strips.append(np.column_stack([outline(shape), np.full(len(outline(shape)), L.Z_ABOVE)]))
+    for o in msg.objects:
+        ring = outline(o.footprint)
+        strips.append(np.column_stack([ring, np.full(len(ring), L.Z_ABOVE)]))
+        action = o.action and o.action.value
         colours.append(L.ACTION_RGB.get(action or "", L.DISTRACTOR_RGB))
-        labels.append(f"{name} ({action})" if action else name)
-    zones = [np.column_stack([o, np.full(len(o), L.Z_ABOVE)]) for o in map(outline, keepout)]
+        labels.append(f"{o.name} ({action})" if action else o.name)
+    rings = [outline(z) for o in msg.objects for z in o.keepout]
+    zones = [np.column_stack([r, np.full(len(r), L.Z_ABOVE)]) for r in rings]
     return [
         (L.TRUTH_OBJECTS, rr.LineStrips3D(strips, colors=colours, labels=labels, radii=0.015)),
         (L.TRUTH_KEEPOUT, rr.LineStrips3D(zones, colors=[L.KEEPOUT_RGB], radii=0.01)),

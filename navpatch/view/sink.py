@@ -7,9 +7,10 @@ to this run alone (never Rerun's global stream, so two runs or tests never mix).
 little state a view needs: the newest pose (to place a LiDAR scan), the path driven, the last
 event reason per patch (its label), and the last costmap's bytes: an unchanged costmap is not
 logged again (fusion republishes at 5 Hz; most ticks change nothing), counted in
-``stats["costmap_unchanged"]``. ``stats`` counts rows logged per entity path and payloads that
-did not decode, ``messages`` the messages handled; ``handle_ms`` holds the time spent per
-message type (the view's overhead).
+``stats["costmap_unchanged"]``; the simulator's ground truth (``SimTruth``) is logged once, as
+static, a second delivery of the same truth counted in ``stats["truth_repeated"]``. ``stats``
+counts rows logged per entity path and payloads that did not decode, ``messages`` the messages
+handled; ``handle_ms`` holds the time spent per message type (the view's overhead).
 
 ``recording_file(path, settings)`` is what ``--rerun FILE.rrd`` opens around a run.
 """
@@ -21,6 +22,7 @@ import logging
 import time
 import uuid
 from collections import Counter, defaultdict
+from collections.abc import Collection
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +30,7 @@ import rerun as rr
 import xxhash
 
 from navpatch.shared.bus import Bus
-from navpatch.shared.codec import MessageError, decode
+from navpatch.shared.codec import MessageError, decode, encode
 from navpatch.shared.keys import Keys
 from navpatch.shared.messages import (
     Costmap,
@@ -41,6 +43,7 @@ from navpatch.shared.messages import (
     Pose,
     ProposalSet,
     RgbImage,
+    SimTruth,
 )
 from navpatch.shared.schemas import Message
 
@@ -81,6 +84,7 @@ class RerunSink:
         self._path_logged_at = -np.inf
         self.reasons: dict[int, str] = {}
         self._costmap_hash: int | None = None
+        self._truth_hash: int | None = None
         self.blueprint_sent = False
         stream.log(L.CAMERA, L.mask_annotations(), static=True)
 
@@ -101,9 +105,15 @@ class RerunSink:
         self._log(V.static_map(static.grid, static.costs, self.max_cells), static=True)
         self.send_blueprint(static.grid)
 
-    def log_truth(self, objects, keepout) -> None:
-        """The simulator's ground truth (see ``view.log.truth``), once."""
-        self._log(V.truth(objects, keepout), static=True)
+    def log_truth(self, truth: SimTruth) -> None:
+        """The simulator's ground truth (see ``view.log.truth``), as static; the same truth again
+        (heard live and from the cache a late joiner queries) is counted, not logged twice."""
+        digest = xxhash.xxh3_64_intdigest(encode(truth))
+        if digest == self._truth_hash:
+            self.stats["truth_repeated"] += 1
+            return
+        self._truth_hash = digest
+        self._log(V.truth(truth), static=True)
 
     # the bus -------------------------------------------------------------------------------------
 
@@ -116,16 +126,22 @@ class RerunSink:
             "proposals": (k.proposals, ProposalSet), "detections": (k.detections, Detections),
             "observations": (k.observations, ObservationSet),
             "patch_events": (k.patch_events, PatchEvent), "patch_set": (k.patch_set, PatchSet),
-            "costmap": (k.costmap, Costmap), "heartbeats": (k.all_heartbeats, Heartbeat),
+            "costmap": (k.costmap, Costmap), "sim_truth": (k.sim_truth, SimTruth),
+            "heartbeats": (k.all_heartbeats, Heartbeat),
         }  # fmt: skip
         return {key: (schema, INBOX.get(n, DEFAULT_INBOX)) for n, (key, schema) in named.items()}
 
-    def attach(self, bus: Bus) -> None:
-        """Subscribe to the robot's topics on ``bus``."""
+    def attach(self, bus: Bus, skip: Collection[str] = ()) -> None:
+        """Subscribe to the robot's topics on ``bus``, but the keys in ``skip`` (which the caller
+        subscribes its own way: ``zenoh_view``'s late join of the ground truth)."""
         for key, (schema, capacity) in self.topics().items():
-            bus.subscribe(key, self._handler(schema), capacity=capacity)
+            if key not in skip:
+                bus.subscribe(key, self.handler(schema), capacity=capacity)
 
-    def _handler(self, schema: type[Message]):
+    def handler(self, schema: type[Message]):
+        """A bus handler for payloads of ``schema``: decoded and logged; a payload that does not
+        decode is counted (``stats["rejected"]``) and logged as a warning, never raised."""
+
         def handle(key: str, payload: bytes) -> None:
             try:
                 msg = decode(payload, schema)
@@ -177,6 +193,8 @@ class RerunSink:
                 return self._costmap(msg)
             case Heartbeat():
                 return V.heartbeat(msg)
+            case SimTruth():
+                self.log_truth(msg)
         return []
 
     def _costmap(self, cm: Costmap) -> list[V.Entry]:

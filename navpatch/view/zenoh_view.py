@@ -10,7 +10,10 @@ to one robot's keys; it publishes nothing. Where the stream goes:
 * ``save``: an .rrd file, no viewer.
 
 The static map is read from the configuration's ``fusion.map_yaml`` (as fusion reads it) when
-the file is there; without it, the map view starts at the first costmap.
+the file is there; without it, the map view starts at the first costmap. The simulator's ground
+truth is published once, when a trial starts, into a zenoh-ext cache (``navpatch.sim.
+ground_truth``): the view subscribes it with history (``join_late``), so that it shows the
+objects and keep-out zones however late it joins.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from navpatch.shared.keys import Keys
+from navpatch.shared.messages import SimTruth
 
 log = logging.getLogger(__name__)
 SERVER_MEMORY_LIMIT = "1GiB"
@@ -149,20 +153,50 @@ async def view_over_zenoh(
         target.close()
         await bus.close()
         raise
-    sink = RerunSink(stream, Keys(settings.robot_id))
+    keys = Keys(settings.robot_id)
+    sink = RerunSink(stream, keys)
+    late = None
     try:
         static = _static_map(settings)
         if static is not None:
             sink.log_static_map(static)
-        sink.attach(bus)
+        sink.attach(bus, skip={keys.sim_truth})
+        late = join_late(bus, keys.sim_truth, sink.handler(SimTruth))
         with contextlib.suppress(TimeoutError):
             await asyncio.wait_for(stop.wait(), duration_s)
         await _drain(bus)
     finally:
+        if late is not None:
+            with contextlib.suppress(Exception):  # already undeclared by a closing session
+                late.undeclare()
         await bus.close()
         sink.close()
         target.close()
     return sink
+
+
+def join_late(bus, key: str, handler, capacity: int = 16):
+    """Subscribe ``handler`` to ``key`` on ``bus`` (a ``ZenohBus``) with history: a zenoh-ext
+    advanced subscriber that queries the publishers' caches when it is declared, and again when
+    a publisher appears later (``detect_late_publishers``), besides hearing every put. Its
+    payloads go through an inbox and a pump like the bus's own subscriptions (and count among
+    ``bus.subscriptions``, which ``_drain`` waits for and ``close`` stops). Returns the entity,
+    to undeclare before the session closes."""
+    import zenoh.ext
+
+    from navpatch.shared.bus import Inbox, Subscription
+
+    loop = asyncio.get_running_loop()
+    sub = Subscription(key, Inbox(capacity), handler)
+    sub.task = loop.create_task(sub.pump(), name=f"sub:{key}")
+    bus.subscriptions.append(sub)
+
+    def on_sample(sample) -> None:
+        with contextlib.suppress(RuntimeError):  # the loop closed during shutdown
+            loop.call_soon_threadsafe(sub.offer, (str(sample.key_expr), sample.payload.to_bytes()))
+
+    history = zenoh.ext.HistoryConfig(detect_late_publishers=True, max_samples=1)
+    return zenoh.ext.declare_advanced_subscriber(bus.session, key, on_sample, history=history)
 
 
 async def _drain(bus, timeout_s: float = 2.0) -> None:
