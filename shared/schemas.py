@@ -89,7 +89,8 @@ def ndarray(dtype: str, ndim: int | None = None, last: int | None = None, finite
                 raise ValueError(f"expected a numeric array of {want}, got {arr.dtype}")
             if want.kind in "iu" and arr.size:
                 _check_integer_range(arr, want)
-            arr = arr.astype(want)
+            with np.errstate(over="ignore"):  # a float too large for ``want`` becomes inf,
+                arr = arr.astype(want)  # which ``finite`` refuses below
         if ndim is not None and arr.ndim != ndim:
             raise ValueError(f"expected a {ndim}-D array, got shape {arr.shape}")
         if last is not None and (arr.ndim == 0 or arr.shape[-1] != last):
