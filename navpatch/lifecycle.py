@@ -111,6 +111,30 @@ def sigint_event() -> threading.Event:
     return event
 
 
+_BOUND_EXEC = f"""
+import ctypes, os, signal, sys
+try:  # PR_SET_PDEATHSIG survives the exec below
+    ctypes.CDLL(None).prctl({PR_SET_PDEATHSIG}, signal.SIGTERM, 0, 0, 0)
+except (OSError, AttributeError):  # not Linux: no death signal
+    pass
+if os.getppid() != int(sys.argv[1]):  # the parent died before the signal was armed
+    sys.exit(1)
+os.execv(sys.argv[2], sys.argv[2:])
+"""
+
+
+def bound_command(cmd: list[str]) -> list[str]:
+    """``cmd`` (an executable's path, then its arguments) run so that it dies with this process.
+
+    For a child that is not Python and never watches its parent, such as the Rerun server of
+    ``navpatch view --web``: a tiny interpreter arms the Linux parent-death signal (SIGTERM) and
+    execs ``cmd``, so the child goes when this process does, even under SIGKILL. The signal
+    follows the thread that starts the child: start it from the main thread. No ``preexec_fn``:
+    a fork after a Zenoh session has opened is not safe; ``subprocess`` spawns this without one.
+    """
+    return [sys.executable, "-c", _BOUND_EXEC, str(os.getpid()), *cmd]
+
+
 # the service's side --------------------------------------------------------------------------
 
 

@@ -7,6 +7,7 @@ import asyncio
 import queue
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -98,3 +99,12 @@ async def matched(session, keys, timeout_s: float = 10.0) -> None:
     finally:
         for p in probes.values():
             p.undeclare()
+
+
+def gone(pid: int) -> bool:
+    """The process has exited (a zombie not yet reaped by PID 1 counts as gone)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError):
+        return True
+    return state in ("Z", "X")

@@ -29,6 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from navpatch.lifecycle import bound_command
 from navpatch.shared.keys import Keys
 from navpatch.shared.messages import SimTruth
 
@@ -62,7 +63,8 @@ class Target:
             cmd += ["--port", str(self.grpc_port), "--web-viewer-port", str(self.web_port)]
             cmd += ["--server-memory-limit", SERVER_MEMORY_LIMIT]
             env = {**os.environ, "RUST_LOG": os.environ.get("RUST_LOG", "warn")}
-            self.server = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, env=env)
+            # bound: a SIGKILLed view takes its server with it
+            self.server = subprocess.Popen(bound_command(cmd), stdout=subprocess.DEVNULL, env=env)
             _wait_listening(self.grpc_port, self.server)
             stream.connect_grpc(grpc)
             on_url(f"http://127.0.0.1:{self.web_port}/?url={grpc}")

@@ -17,22 +17,13 @@ from pathlib import Path
 import pytest
 import zenoh
 from test_up import read_until
-from testkit import reader
+from testkit import gone, reader
 
 from navpatch.launcher import free_port
 from navpatch.shared.zenoh_bus import ZenohSettings
 
 pytestmark = pytest.mark.integration
 NAVPATCH = [sys.executable, "-m", "navpatch.cli"]
-
-
-def gone(pid: int) -> bool:
-    """The process has exited (a zombie not yet reaped by PID 1 counts as gone)."""
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except (FileNotFoundError, ProcessLookupError):
-        return True
-    return state in ("Z", "X")
 
 
 def wait_gone(pids, timeout_s: float) -> list[int]:
