@@ -46,6 +46,7 @@ from navpatch.shared.messages import (
     SimTruth,
 )
 from navpatch.shared.schemas import Message
+from navpatch.shared.topics import topic
 
 from . import layout as L
 from . import log as V
@@ -56,7 +57,12 @@ PATH_STEP_M = 0.05
 """A pose this far from the path's last point extends the path."""
 PATH_PERIOD_S = 0.5
 """Sensor seconds between two logs of the path (each log holds the whole path)."""
-INBOX = {"rgb": 8, "lidar": 8, "depth": 1}
+SHOWN = (
+    "pose", "lidar", "rgb", "proposals", "detections", "observations", "patch_events",
+    "patch_set", "costmap", "sim_truth",
+)  # fmt: skip
+"""The topics of ``shared.topics`` the view subscribes (not depth, not the bridge's grid)."""
+INBOX = {"rgb": 8, "lidar": 8}
 """Inbox sizes of the high-rate sensor streams; every other topic gets ``DEFAULT_INBOX``."""
 DEFAULT_INBOX = 4096
 
@@ -120,16 +126,9 @@ class RerunSink:
     def topics(self) -> dict[str, tuple[type[Message], int]]:
         """Key -> (schema, inbox size) of everything the view shows; the heartbeats last, so
         that a subscriber on them matching means every other subscription is declared."""
-        k = self.keys
-        named = {
-            "pose": (k.pose, Pose), "lidar": (k.lidar, LidarScan), "rgb": (k.rgb, RgbImage),
-            "proposals": (k.proposals, ProposalSet), "detections": (k.detections, Detections),
-            "observations": (k.observations, ObservationSet),
-            "patch_events": (k.patch_events, PatchEvent), "patch_set": (k.patch_set, PatchSet),
-            "costmap": (k.costmap, Costmap), "sim_truth": (k.sim_truth, SimTruth),
-            "heartbeats": (k.all_heartbeats, Heartbeat),
-        }  # fmt: skip
-        return {key: (schema, INBOX.get(n, DEFAULT_INBOX)) for n, (key, schema) in named.items()}
+        shown = [topic(name) for name in SHOWN]
+        table = {t.key(self.keys): (t.schema, INBOX.get(t.name, DEFAULT_INBOX)) for t in shown}
+        return table | {self.keys.all_heartbeats: (Heartbeat, DEFAULT_INBOX)}
 
     def attach(self, bus: Bus, skip: Collection[str] = ()) -> None:
         """Subscribe to the robot's topics on ``bus``, but the keys in ``skip`` (which the caller
