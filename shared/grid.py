@@ -220,7 +220,8 @@ class Region:
         if self.is_empty:
             return (0, 0, 0, 0)
         i, j = self.cells[:, 0], self.cells[:, 1]  # column reductions beat axis=0 ones
-        i0, i1, j0, j1 = int(i.min()), int(i.max()), int(j.min()), int(j.max())
+        # sorted by cell key, i in its high word: the first and the last cell bound i
+        i0, i1, j0, j1 = int(i[0]), int(i[-1]), int(j.min()), int(j.max())
         return i0, j0, i1 - i0 + 1, j1 - j0 + 1
 
     def to_mask(self, pad: int = 0) -> tuple[np.ndarray, int, int]:

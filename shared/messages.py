@@ -12,7 +12,9 @@ stay numpy from end to end (see ``codec``).
 
 from __future__ import annotations
 
+import copy
 from typing import Annotated
+from weakref import WeakKeyDictionary
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -230,17 +232,30 @@ class RegionMsg(Model):
 
     @classmethod
     def from_region(cls, region: Region) -> RegionMsg:
-        i0, j0, w, h = region.bbox()
-        idx = (region.cells[:, 1] - j0).astype(np.int64) * w + (region.cells[:, 0] - i0)
-        return cls(
-            frame_id=region.frame_id,
-            resolution_m=region.resolution_m,
-            i0=i0,
-            j0=j0,
-            width=w,
-            height=h,
-            indices=idx.astype(np.uint32),
-        )
+        """The message of ``region``: built once per ``Region`` object, then a shallow copy.
+
+        Regions are immutable and the stages send one region many times (geometry as a
+        modality's, the admitted and the candidate region; patches with every patch set until
+        the patch changes), so the bounding box and indices are computed once; the copies share
+        read-only indices, as a decoded message's are. Not validated again: the indices lie in
+        the box by construction (every receiver validates the message it decodes)."""
+        msg = _region_messages.get(region)
+        if msg is None:
+            i0, j0, w, h = region.bbox()
+            i, j = region.cells[:, 0], region.cells[:, 1]
+            idx = ((j - j0).astype(np.int64) * w + (i - i0)).astype(np.uint32)
+            idx.setflags(write=False)
+            msg = cls.model_construct(
+                frame_id=str(region.frame_id),
+                resolution_m=float(region.resolution_m),
+                i0=i0,
+                j0=j0,
+                width=w,
+                height=h,
+                indices=idx,
+            )
+            _region_messages[region] = msg
+        return copy.copy(msg)
 
     def to_region(self) -> Region:
         idx = self.indices.astype(np.int64)
@@ -248,6 +263,10 @@ class RegionMsg(Model):
             [idx % max(self.width, 1) + self.i0, idx // max(self.width, 1) + self.j0], 1
         )
         return Region.from_cells(cells, self.resolution_m, self.frame_id)
+
+
+_region_messages: WeakKeyDictionary[Region, RegionMsg] = WeakKeyDictionary()
+"""``RegionMsg.from_region``'s message of each region still alive."""
 
 
 class ModalityObservation(Model):

@@ -1,8 +1,9 @@
 """Geometry's results as bus messages: one ``InstanceObservation`` per detection (SPEC: quality,
 admission), with its modalities' terms and regions.
 
-A region's message is encoded once however many fields carry it (a modality's region is often
-also the admitted and the candidate region). The observation models are validated as usual:
+A region's message is built once however many fields carry it (a modality's region is often
+also the admitted and the candidate region: ``RegionMsg.from_region`` keeps it per region).
+The observation models are validated as usual:
 pydantic's compiled validation costs no more than ``model_construct`` for them (5 vs 7 us).
 Their region fields are set after validation, as plain attributes: a ``RegionMsg`` handed to a
 model's constructor is validated again (its ``_inside`` scan included, some 10 us), although
@@ -38,49 +39,8 @@ class Support:
     anchor_xy: np.ndarray | None
 
 
-def _unvalidated(fields: dict) -> RegionMsg:
-    """A ``RegionMsg`` of fields computed by ``RegionMsg.from_region``, not validated again."""
-    return RegionMsg.model_construct(**fields)
-
-
-class _RegionMessages:
-    """``RegionMsg`` of each region of one instance, encoded once per distinct region.
-
-    Built unvalidated, as ``model_construct`` builds them (``_unvalidated``): the fields are
-    exactly those ``RegionMsg.from_region`` computes, whose indices lie in the bounding box by
-    construction, so the validator's scan of them would only repeat what every receiving service
-    does when it decodes the message. A region asked again reuses its fields: the messages of
-    one region share their read-only indices.
-    """
-
-    def __init__(self) -> None:
-        self._done: dict[int, tuple[Region, dict]] = {}
-
-    def __call__(self, region: Region | None) -> RegionMsg | None:
-        if region is None or region.is_empty:
-            return None
-        entry = self._done.get(id(region))
-        if entry is not None:  # a shallow copy: the same fields, the same read-only indices
-            return _unvalidated(dict(entry[1]))
-        # ``Region.bbox`` and ``RegionMsg.from_region``, cheaper: cells are sorted by key, so
-        # by i first, and the flat index fits the cells' int32 below 2**31 cells
-        i, j = region.cells[:, 0], region.cells[:, 1]
-        i0, j0 = int(i[0]), int(j.min())
-        w, h = int(i[-1]) - i0 + 1, int(j.max()) - j0 + 1
-        if w * h >= 2**31:
-            i, j = i.astype(np.int64), j.astype(np.int64)
-        fields = dict(
-            frame_id=region.frame_id,
-            resolution_m=float(region.resolution_m),
-            i0=i0,
-            j0=j0,
-            width=w,
-            height=h,
-            indices=((j - j0) * w + (i - i0)).astype(np.uint32),
-        )
-        fields["indices"].setflags(write=False)  # shared by the messages of one region
-        self._done[id(region)] = (region, fields)  # keeps the id's region alive
-        return _unvalidated(dict(fields))
+def _region_message(region: Region | None) -> RegionMsg | None:
+    return None if region is None or region.is_empty else RegionMsg.from_region(region)
 
 
 def instance_message(
@@ -95,7 +55,7 @@ def instance_message(
     """The observation of one detection: per-modality terms and regions, the admitted region,
     the candidate region (union of every modality's region, for association) and the anchor of
     the best modality with a region."""
-    msg = _RegionMessages()
+    msg = _region_message
     modalities = []
     for s, q, ok in zip(supports, qualities, admission.passed, strict=True):
         m = ModalityObservation(

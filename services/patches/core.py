@@ -22,11 +22,8 @@ order check, because the pose stream runs ahead of observation sets by the detec
 
 from __future__ import annotations
 
-import copy
 from typing import Any
-from weakref import WeakKeyDictionary
 
-from navpatch.shared.grid import Region
 from navpatch.shared.messages import (
     InstanceObservation,
     ObservationSet,
@@ -260,22 +257,6 @@ def _check_order(stamp: float, newest: float | None, what: str) -> None:
         raise StampOutOfOrder(f"{what} stamp {stamp} < newest {newest}")
 
 
-_region_msgs: WeakKeyDictionary[Region, RegionMsg] = WeakKeyDictionary()
-"""The message of each patch region alive: a committed patch's region is published with every
-patch set until it is replaced, and regions are immutable, so ``RegionMsg.from_region`` (bounding
-box, indices) runs once per region instead of once per patch set."""
-
-
-def _region_msg(region: Region) -> RegionMsg:
-    """``RegionMsg.from_region(region)``: a shallow copy of the one kept for the region, whose
-    indices are shared read-only (as those of a decoded message are)."""
-    msg = _region_msgs.get(region)
-    if msg is None:
-        msg = _region_msgs[region] = RegionMsg.from_region(region)
-        msg.indices.setflags(write=False)
-    return copy.copy(msg)
-
-
 def _patch_msg(track: Track) -> Patch:
     p = track.patch
     return Patch(
@@ -284,7 +265,7 @@ def _patch_msg(track: Track) -> Patch:
         action=p.action,
         mode=p.mode,
         extent=p.extent,
-        region=_region_msg(p.region),
+        region=RegionMsg.from_region(p.region),
         anchor_xy=p.anchor_xy,
         committed_at=p.committed_at,
         updated_at=p.updated_at,

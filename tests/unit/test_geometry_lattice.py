@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 
-from navpatch.services.geometry.observations import _RegionMessages
 from navpatch.services.geometry.points import depth_candidates, transform_points
 from navpatch.services.geometry.regions import (
     add_region,
@@ -147,14 +146,26 @@ def test_depth_bounds_at_zero_and_infinity():
 
 
 @pytest.mark.parametrize("j_range", [(-40, -5), (-40, 40), (3, 40)])
-def test_region_messages_are_from_region(j_range):
-    r = Region.from_cells(_cells(np.random.default_rng(4), 100, *j_range), RES)
-    messages = _RegionMessages()
-    a, b = messages(r), messages(r)
-    plain = RegionMsg.from_region(r)
+def test_region_message_is_its_box_and_flat_indices(j_range):
+    cells = _cells(np.random.default_rng(4), 100, *j_range)
+    r = Region.from_cells(cells, RES)
+    a, b = RegionMsg.from_region(r), RegionMsg.from_region(r)
+    # the box and the flat indices worked out from the unique cells directly
+    u = np.unique(cells, axis=0)
+    i0, j0 = int(u[:, 0].min()), int(u[:, 1].min())
+    w, h = int(u[:, 0].max()) - i0 + 1, int(u[:, 1].max()) - j0 + 1
+    assert r.bbox() == (i0, j0, w, h)
+    flat = np.sort((u[:, 1] - j0) * w + (u[:, 0] - i0))
     for m in (a, b):
-        assert m.model_dump(exclude={"indices"}) == plain.model_dump(exclude={"indices"})
-        np.testing.assert_array_equal(m.indices, plain.indices)
-        assert m.indices.dtype == np.uint32
-    assert a is not b
-    assert messages(None) is None and messages(Region.empty(RES)) is None
+        assert (m.frame_id, m.resolution_m, m.i0, m.j0, m.width, m.height) == (
+            "map",
+            RES,
+            i0,
+            j0,
+            w,
+            h,
+        )
+        np.testing.assert_array_equal(np.sort(m.indices.astype(np.int64)), flat)
+        assert m.indices.dtype == np.uint32 and not m.indices.flags.writeable
+        np.testing.assert_array_equal(m.to_region().cells, r.cells)
+    assert a is not b  # copies, sharing the one region's read-only indices
