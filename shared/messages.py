@@ -186,6 +186,30 @@ class Detection(Model):
     extent: ExtentLevel | None = None
     score: Unit
 
+    @classmethod
+    def of(
+        cls,
+        proposal: Proposal,
+        mask: np.ndarray,
+        score: float,
+        box: tuple[float, float, float, float] | None = None,
+    ) -> Detection:
+        """The detection of ``proposal`` (its phrase, category and action) with a boolean
+        ``mask``; ``box`` by default the mask's own bounding box, in pixels, end exclusive."""
+        if box is None:
+            rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+            box = (float(cols[0]), float(rows[0]), float(cols[-1] + 1), float(rows[-1] + 1))
+        return cls(
+            box=box,
+            mask=Mask.from_array(mask),
+            phrase=proposal.phrase,
+            category=proposal.category,
+            action=proposal.action,
+            mode=proposal.mode,
+            extent=proposal.extent,
+            score=score,
+        )
+
 
 class Detections(Message):
     """Every detection in one RGB frame (an empty list is a valid answer)."""

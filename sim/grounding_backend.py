@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from navpatch.services.grounding.backend import GroundingBackend, register_grounding_backend
-from navpatch.shared.messages import Detection, Mask, Proposal, RgbImage
+from navpatch.shared.messages import Detection, Proposal, RgbImage
 
 from .backends import SimBackendOptions, _key, _SimBackend
 from .error_formulas import (
@@ -206,19 +206,7 @@ class SimGroundingBackend(_SimBackend, GroundingBackend):
             return
         s = g.score
         score = (s.true_mean if true else s.false_mean) + s.sigma * self.rng.standard_normal()
-        rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-        found.append(
-            Detection(
-                box=(float(cols[0]), float(rows[0]), float(cols[-1] + 1), float(rows[-1] + 1)),
-                mask=Mask.from_array(mask),
-                phrase=proposal.phrase,
-                category=proposal.category,
-                action=proposal.action,
-                mode=proposal.mode,
-                extent=proposal.extent,
-                score=float(np.clip(score, s.floor, 1.0)),
-            )
-        )
+        found.append(Detection.of(proposal, mask, float(np.clip(score, s.floor, 1.0))))
 
 
 def _length(px: int, scale: float) -> int:

@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from navpatch.shared.messages import Detection, Mask, Proposal, RgbImage
+from navpatch.shared.messages import Detection, Proposal, RgbImage
 from navpatch.shared.schemas import Action
 
 from .backend import GroundingBackend, register_grounding_backend
@@ -143,18 +143,8 @@ class GdinoSam2Backend(GroundingBackend):
                 self.dropped["empty_mask"] += 1
                 continue
             p = owners[int(k)]
-            detections.append(
-                Detection(
-                    box=tuple(float(v) for v in box),
-                    mask=Mask.from_array(mask),
-                    phrase=p.phrase,
-                    category=p.category,
-                    action=p.action,
-                    mode=p.mode,
-                    extent=p.extent,
-                    score=float(np.clip(score, 0.0, 1.0)),
-                )
-            )
+            box = tuple(float(v) for v in box)
+            detections.append(Detection.of(p, mask, float(np.clip(score, 0.0, 1.0)), box=box))
         return detections
 
     @staticmethod

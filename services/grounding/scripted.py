@@ -21,7 +21,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from navpatch.shared.messages import Detection, Mask, Proposal, RgbImage
+from navpatch.shared.messages import Detection, Proposal, RgbImage
 
 from .backend import GroundingBackend
 
@@ -57,19 +57,5 @@ class ScriptedGroundingBackend(GroundingBackend):
         found: list[Detection] = []
         for proposal in proposals:
             for obj in by_category.get(proposal.category.strip().lower(), []):
-                found.append(self._detection(ids == obj, proposal))
+                found.append(Detection.of(proposal, ids == obj, self.score))
         return found
-
-    def _detection(self, mask: np.ndarray, proposal: Proposal) -> Detection:
-        rows = np.flatnonzero(mask.any(axis=1))
-        cols = np.flatnonzero(mask.any(axis=0))
-        return Detection(
-            box=(float(cols[0]), float(rows[0]), float(cols[-1] + 1), float(rows[-1] + 1)),
-            mask=Mask.from_array(mask),
-            phrase=proposal.phrase,
-            category=proposal.category,
-            action=proposal.action,
-            mode=proposal.mode,
-            extent=proposal.extent,
-            score=self.score,
-        )
