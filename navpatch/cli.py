@@ -19,7 +19,18 @@ from rich.table import Table
 from navpatch.cli_errors import DEBUG_HELP, App, global_options
 from navpatch.errors import UserError, check_out_dir, check_out_file, check_port_free
 from navpatch.nodes import SERVICES
-from navpatch.options import Perception, Profile, Strategy, Transport, plain
+from navpatch.options import (
+    ConfigOpt,
+    ConnectOpt,
+    DurationOpt,
+    Perception,
+    Profile,
+    Strategy,
+    Transport,
+    WaitOpt,
+    joining_settings,
+    plain,
+)
 from navpatch.progress import exit_summary
 from navpatch.runtime import setup_logging
 from navpatch.view.cli import check_rerun_file
@@ -35,11 +46,6 @@ app = App(
 bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks that write JSON results.")
 app.add_typer(bench_app, name="bench")
 console = Console(stderr=True, soft_wrap=True)
-
-ConfigOpt = Annotated[
-    Path | None,
-    typer.Option("--config", "-c", help="YAML configuration file", exists=True, dir_okay=False),
-]
 
 
 def show_version(value: bool) -> None:
@@ -295,16 +301,9 @@ def replay(
 def record(
     out: Annotated[Path, typer.Option("--out", help="the MCAP file to write (FILE.mcap)")],
     config: ConfigOpt = None,
-    duration: Annotated[
-        float | None, typer.Option(min=0.0, help="seconds to record (default: until Ctrl-C)")
-    ] = None,
-    connect: Annotated[
-        str | None,
-        typer.Option(help="router endpoint, e.g. tcp/127.0.0.1:7447 (default: the config's)"),
-    ] = None,
-    wait_s: Annotated[
-        float, typer.Option(min=0.0, help="seconds to wait for the router to appear")
-    ] = 0.0,
+    duration: DurationOpt = None,
+    connect: ConnectOpt = None,
+    wait_s: WaitOpt = 0.0,
     wall_clock_base: Annotated[
         bool,
         typer.Option(help="stamps as wall time from the first message (not sensor time from 0)"),
@@ -315,7 +314,6 @@ def record(
     import asyncio
 
     from navpatch.record import record_over_zenoh
-    from navpatch.settings import load_settings
 
     if out.suffix != ".mcap":
         raise typer.BadParameter("--out must name a .mcap file")
@@ -324,10 +322,7 @@ def record(
     check_out_file(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     setup_logging("WARNING")
-    settings = load_settings(config)
-    if connect:
-        zenoh = settings.zenoh.model_copy(update={"mode": "client", "connect": [connect]})
-        settings = settings.model_copy(update={"zenoh": zenoh})
+    settings = joining_settings(config, connect)
 
     async def go():
         stop = asyncio.Event()

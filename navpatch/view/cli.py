@@ -16,6 +16,7 @@ import typer
 from rich.console import Console
 
 from navpatch.errors import UserError, check_out_file
+from navpatch.options import ConfigOpt, ConnectOpt, DurationOpt, WaitOpt, joining_settings
 
 console = Console(stderr=True, soft_wrap=True)
 EXTRA_HINT = "install the view extra: pip install -e '.[view]' (rerun-sdk)"
@@ -56,14 +57,8 @@ def check_rerun_file(path: Path | None, option: str = "--rerun") -> None:
 
 
 def view(
-    config: Annotated[
-        Path | None,
-        typer.Option("--config", "-c", help="YAML configuration file", exists=True, dir_okay=False),
-    ] = None,
-    connect: Annotated[
-        str | None,
-        typer.Option(help="router endpoint, e.g. tcp/127.0.0.1:7447 (default: the config's)"),
-    ] = None,
+    config: ConfigOpt = None,
+    connect: ConnectOpt = None,
     robot: Annotated[
         str | None, typer.Option(help="robot id to view (default: the config's robot_id)")
     ] = None,
@@ -75,12 +70,8 @@ def view(
     ] = None,
     web_port: Annotated[int, typer.Option(help="--web: the web viewer's port")] = 9090,
     grpc_port: Annotated[int, typer.Option(help="the viewer's or --web's gRPC port")] = 9876,
-    duration: Annotated[
-        float | None, typer.Option(min=0.0, help="seconds to view (default: until Ctrl-C)")
-    ] = None,
-    wait_s: Annotated[
-        float, typer.Option(min=0.0, help="seconds to wait for the router to appear")
-    ] = 0.0,
+    duration: DurationOpt = None,
+    wait_s: WaitOpt = 0.0,
 ) -> None:
     """Join a running pipeline over Zenoh and stream it to Rerun: the costmap and its patches,
     the robot, the camera and detections, patch events and service health. Stops on Ctrl-C,
@@ -88,7 +79,6 @@ def view(
     import asyncio
 
     from navpatch.runtime import setup_logging
-    from navpatch.settings import load_settings
 
     if save is not None and web:
         raise typer.BadParameter(
@@ -101,12 +91,7 @@ def view(
     from navpatch.view.zenoh_view import Target, view_over_zenoh
 
     setup_logging("WARNING")
-    settings = load_settings(config)
-    if connect:
-        zenoh = settings.zenoh.model_copy(update={"mode": "client", "connect": [connect]})
-        settings = settings.model_copy(update={"zenoh": zenoh})
-    if robot:
-        settings = settings.model_copy(update={"robot_id": robot})
+    settings = joining_settings(config, connect, robot)
     if save is not None:
         save.parent.mkdir(parents=True, exist_ok=True)
     target = Target(save=save, web=web, web_port=web_port, grpc_port=grpc_port)
