@@ -1,263 +1,218 @@
-"""Exact Euclidean components of many point sets at once (SPEC: clusters, distance 0.12 m).
+"""Exact Euclidean clusters of many point sets at once (SPEC: clusters, distance 0.12 m), compiled.
 
 Two points are linked when they are at most ``d`` apart; components are those of that graph.
-They are exact, but computed on voxels instead of point pairs, which for dense depth (hundreds of
-neighbours per point within 0.12 m) would cost tens of milliseconds:
+They are exact, but found on voxels instead of all point pairs, which for dense depth (hundreds
+of neighbours per point within 0.12 m) would cost tens of milliseconds:
 
-1. points are binned into voxels of side ``d / sqrt(3)``: two points of one voxel are closer than
-   ``d``, so every voxel is connected inside. Each voxel's representative is a point near its
-   centre, so that neighbouring representatives are about a side apart and mostly link;
-2. face, edge and corner neighbours whose representatives are within ``d`` are linked. Every such
-   link is a real one, so these components are parts of the true ones; on a dense surface they
-   usually are the true ones already, and a set left in one part is finished;
-3. a link between two parts can only join voxels at most two apart on each axis (``d < 2 *
-   side``). Every such voxel pair across two parts is checked exactly: representatives first,
-   then, for the pairs still across after merging those links, all point pairs. The pairs are
-   found from the voxels outside their set's largest part (every pair across parts has one end
-   there) when they are fewer than half of the voxels, otherwise from every voxel over one half
-   of the neighbourhood.
+1. points are binned into voxels of side ``d / sqrt(3)`` (shrunk by 1e-9): two points of one
+   voxel are closer than ``d``, so a voxel is connected inside and is one union-find node;
+2. a link can only join voxels at most two apart on each axis (``d < 2 * side``). For every such
+   pair of voxels whose roots differ, point pairs are compared until one is within ``d``
+   (distances summed in x, y, z order and compared with ``d * d``, as a k-d tree does). The 13
+   face, edge and corner neighbours go first: on a dense surface they join nearly everything, so
+   the farther pairs mostly find both voxels in one component already and cost one lookup.
 
-All the sets of a frame (one per instance and modality) go through these steps together: each
-set has its own block of voxel keys, padded by two voxels on every side so that no neighbour
-offset leaves it, and the voxel graph simply has no edge between blocks. The work per point is
-the same as set by set, but the fixed cost of some 60 numpy calls is paid once per frame instead
-of once per set. On the benchmark frame (8 sets, 7200 points, 2-core machine) clustering and
-selection take about 1.3 ms together, against 2.0 ms set by set and 2.5 ms for the former
-search (``cKDTree`` pairs of representatives, then ``sparse_distance_matrix`` per part).
+Neighbours are found in a dense voxel-id grid of each set's bounding block when it is small,
+otherwise by binary search in the sorted voxel keys (a far stray point makes the block huge).
+Labels restart at 0 in each set and are numbered by each component's lowest voxel in (x, y, z)
+lexicographic order of the voxel indices, so they depend neither on the order in which links are
+found nor on which sets are processed together. ``select_clusters`` then drops small clusters and
+takes each set's nearest one by median distance to the camera.
 
-Neighbours are looked up in a dense voxel-id grid when it is small, otherwise by binary search in
-the sorted voxel keys. Point distances are summed in x, y, z order and compared with ``d * d``,
-as a k-d tree does.
+The loops are compiled with numba, because the same search written as vectorised numpy costs
+some 60 calls of fixed overhead per frame: on the benchmark frame (8 sets, 7200 points, 2-core
+machine) clustering and selection took 1.15 ms that way and take 0.47 ms compiled, and after
+150 ms idle, as a 6 Hz worker is between frames, 2.3 ms against 1.2 ms. numba's sorts are several
+times slower than numpy's, so voxels are grouped by a counting sort and medians are found by
+selection. The machine code is cached (``kernel``): in ``NUMBA_CACHE_DIR`` when it is set, else
+beside this file; ``warm_up`` compiles or loads it before a service declares itself ready.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from functools import cached_property
 
+import numba
 import numpy as np
-from scipy.spatial import cKDTree
 
-_CUBE1 = np.array(list(np.ndindex(3, 3, 3))) - 1
-_CUBE2 = np.array(list(np.ndindex(5, 5, 5))) - 2
-_ADJACENT = _CUBE1[13 + 1 :]  # the 13 of the 26 neighbours whose key is larger
-_REACH_HALF = _CUBE2[62 + 1 :]  # the 62 of the 124 voxels within two whose key is larger
-_REACH = np.delete(_CUBE2, 62, axis=0)  # all 124
-_DENSE_CELLS_PER_VOXEL = 1024  # voxel-id grid when it has at most this many cells per voxel
-_DENSE_CELLS_MAX = 1 << 22  # and at most this many in all (16 MB)
-_ENUMERATED_PAIRS = 20_000  # point pairs compared one by one before a k-d tree takes over
-
-
-def components(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
-    """(n,) lowest node id of each node's connected component, for undirected edges (i, j).
-
-    Hook and compress in numpy: every root adopts the lowest root across its edges, then
-    pointers are jumped to their roots, until no edge joins two roots; edges found inside one
-    component are dropped for the next round. Kept instead of
-    ``scipy.sparse.csgraph.connected_components``: on the benchmark frame's voxel graph (1255
-    nodes, 4400 edges) this takes about 110 us, scipy 210 us on a CSR graph built directly from
-    the sorted edges and 300 us through ``coo_matrix``, mostly input validation and conversion.
-    """
-    labels = np.arange(n)
-    i = np.asarray(i, dtype=np.int64)
-    j = np.asarray(j, dtype=np.int64)
-    while i.size:
-        li, lj = labels.take(i), labels.take(j)
-        cross = li != lj
-        if not cross.any():
-            break
-        i, j, li, lj = i[cross], j[cross], li[cross], lj[cross]
-        np.minimum.at(labels, np.maximum(li, lj), np.minimum(li, lj))
-        while True:
-            jumped = labels.take(labels)
-            if (jumped == labels).all():
-                break
-            labels = jumped
-    return labels
-
-
-@dataclass(frozen=True)
-class _Voxels:
-    """Points binned into voxels, sorted by voxel key; runs of equal key are the voxels."""
-
-    order: np.ndarray  # (N,) point index at each sorted position
-    start: np.ndarray  # (M,) sorted position of each voxel's first point, its representative
-    size: np.ndarray  # (M,) points per voxel
-    keys: np.ndarray  # (M,) voxel keys, ascending; each set has its own padded block
-    group: np.ndarray  # (M,) set of each voxel (ascending, as the blocks are)
-    strides: np.ndarray  # (3, G) key step of one voxel along x, y, z in each set's block
-    cells: int  # key range of all blocks
-    rep_xyz: np.ndarray  # (3, M) coordinates of each voxel's representative
-
-    @cached_property
-    def _grid(self) -> np.ndarray | None:
-        """Voxel id of every key (-1: empty), when that grid is small enough."""
-        m = self.keys.size
-        if self.cells > min(_DENSE_CELLS_PER_VOXEL * m, _DENSE_CELLS_MAX):
-            return None
-        dtype = np.int16 if m < 2**15 else np.int32  # half the memory to fill and read
-        grid = np.full(self.cells, -1, dtype=dtype)
-        grid[self.keys] = np.arange(m, dtype=dtype)
-        return grid
-
-    def lookup(self, src: np.ndarray, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(a, b): voxel pairs with b the voxel at ``offset`` from voxel a in ``src``, if any."""
-        # (len(src), K) key steps; (G, K) built C-ordered, whose rows ``take`` gathers fast
-        step = (self.strides.T @ offsets.T).take(self.group.take(src), axis=0)
-        q = (self.keys.take(src)[:, None] + step).reshape(-1)
-        if self._grid is not None:
-            found = self._grid.take(q)
-        else:
-            pos = np.minimum(np.searchsorted(self.keys, q), self.keys.size - 1)
-            found = np.where(self.keys.take(pos) == q, pos, -1)
-        hit = np.flatnonzero(found >= 0)
-        return src.take(hit // offsets.shape[0]), found.take(hit)
-
-
-def _voxelize(pt: np.ndarray, starts: np.ndarray, sizes: np.ndarray, side: float) -> _Voxels:
-    """Voxels of (3, N) points whose sets of ``sizes`` points begin at ``starts``.
-
-    A set's voxel (i, j, k) has key ``base + (i - i0 + 2) * s0 + (j - j0 + 2) * s1 + (k - k0 +
-    2)`` in its padded block; the per-set constants are folded so that each point costs one
-    product per axis. One ``np.sort`` of packed integers (voxel key, then distance to the voxel
-    centre in 64 steps, then point index) stands for an ``argsort`` (three times slower): a
-    voxel's first point, its representative, is one near its centre.
-    """
-    n = pt.shape[1]
-    scaled = pt / side
-    vox = np.floor(scaled)
-    ivox = vox.astype(np.int64)
-    lo = np.minimum.reduceat(ivox, starts, axis=1)
-    dims = np.maximum.reduceat(ivox, starts, axis=1) - lo + 5  # padded block size per set
-    s0, s1 = dims[1] * dims[2], dims[2]
-    block = dims[0] * s0
-    end = np.cumsum(block)
-    const = end - block + (2 - lo[0]) * s0 + (2 - lo[1]) * s1 + (2 - lo[2])
-    keys = ivox[0] * np.repeat(s0, sizes) + ivox[1] * np.repeat(s1, sizes)
-    keys += ivox[2] + np.repeat(const, sizes)
-    cells = int(end[-1])
-    index_bits = max(1, (n - 1).bit_length())
-    if cells.bit_length() + 6 + index_bits <= 62:
-        o = scaled - vox - 0.5  # position in the voxel relative to its centre, in sides
-        near = ((o[0] * o[0] + o[1] * o[1] + o[2] * o[2]) * 84.0).astype(np.int64)  # 0..63
-        packed = (((keys << 6) | near) << index_bits) | np.arange(n)
-        packed.sort()
-        order = packed & ((1 << index_bits) - 1)
-        sk = packed >> (6 + index_bits)
-    else:
-        order = np.argsort(keys, kind="stable")
-        sk = keys.take(order)
-    cut = np.ones(n + 1, dtype=bool)  # where a voxel starts, and the end
-    np.not_equal(sk[1:], sk[:-1], out=cut[1:n])
-    edge = np.flatnonzero(cut)
-    start = edge[:-1]
-    vkeys = sk.take(start)
-    group = np.searchsorted(end, vkeys, side="right")
-    strides = np.stack([s0, s1, np.ones_like(s1)])
-    rep_xyz = pt.take(order.take(start), axis=1)
-    return _Voxels(order, start, edge[1:] - start, vkeys, group, strides, cells, rep_xyz)
-
-
-def _within(pt: np.ndarray, a: np.ndarray, b: np.ndarray, d2: float) -> np.ndarray:
-    """Whether points a and b of (3, N) points (or voxel representatives) are at most sqrt(d2)
-    apart."""
-    dx, dy, dz = pt.take(a, axis=1) - pt.take(b, axis=1)
-    return dx * dx + dy * dy + dz * dz <= d2
-
-
-def _points_of(v: _Voxels, voxels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(point index, voxel) of every point of the given voxels."""
-    size = v.size.take(voxels)
-    offset = np.repeat(v.start.take(voxels) - (np.cumsum(size) - size), size)
-    return v.order.take(offset + np.arange(offset.size)), np.repeat(voxels, size)
-
-
-def _point_links(
-    pt: np.ndarray, v: _Voxels, labels: np.ndarray, a: np.ndarray, b: np.ndarray, d: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """(x, y): voxel pairs joined by a pair of points within ``d``, found among the points of
-    the voxel pairs (a, b), each a pair across two parts.
-
-    A few point pairs are all compared; beyond ``_ENUMERATED_PAIRS`` (two dense objects a few
-    centimetres too far apart to link give tens of thousands), a k-d tree of the points on the
-    lower-label side of each pair searches those of the other side.
-    """
-    nb = v.size.take(b)
-    count = v.size.take(a) * nb
-    if int(count.sum()) <= _ENUMERATED_PAIRS:
-        pair = np.repeat(np.arange(a.size), count)
-        k = np.arange(pair.size) - np.repeat(np.cumsum(count) - count, count)
-        nbp = nb.take(pair)
-        pa = v.order.take(v.start.take(a).take(pair) + k // nbp)
-        pb = v.order.take(v.start.take(b).take(pair) + k % nbp)
-        hit = pair[_within(pt, pa, pb, d * d)]
-        return a.take(hit), b.take(hit)
-    low = labels.take(a) < labels.take(b)
-    px, vx = _points_of(v, np.unique(np.where(low, a, b)))
-    py, vy = _points_of(v, np.unique(np.where(low, b, a)))
-    near = cKDTree(pt.take(px, axis=1).T).sparse_distance_matrix(
-        cKDTree(pt.take(py, axis=1).T), d, output_type="ndarray"
+_DENSE_CELLS_MAX = 1 << 22  # voxel-id grid of a set's block when it has at most this many cells
+_NEAR = np.array([o for o in np.ndindex(3, 3, 3) if o > (1, 1, 1)], dtype=np.int64) - 1
+_FAR = (
+    np.array(
+        [o for o in np.ndindex(5, 5, 5) if o > (2, 2, 2) and max(abs(c - 2) for c in o) == 2],
+        dtype=np.int64,
     )
-    x, y = vx.take(near["i"]), vy.take(near["j"])
-    # the trees hold the points of every set of the frame, which may overlap in space (an
-    # instance's LiDAR and depth points, two detections of one object): links stay in a set
-    same = v.group.take(x) == v.group.take(y)
-    return x[same], y[same]
+    - 2
+)  # with _NEAR: the 62 of the 124 voxels within two whose (i, j, k) is larger
 
 
-def _parts(v: _Voxels, first: np.ndarray, pt: np.ndarray, d2: float) -> np.ndarray:
-    """(M,) root voxel of each voxel's component (steps 2 and 3); ``first``: each set's first
-    voxel, which is the root of its own component."""
-    m = v.keys.size
-    a, b = v.lookup(np.arange(m), _ADJACENT)
-    near = _within(v.rep_xyz, a, b, d2)
-    labels = components(m, a[near], b[near])
-    split = labels != first.take(v.group)  # a voxel outside its set's first part
-    if not split.any():
-        return labels
-    multi = np.zeros(first.size, dtype=bool)
-    multi[v.group[split]] = True
-    many = multi.take(v.group)  # voxels of the sets left in several parts
-    counts = np.bincount(labels, minlength=m)
-    largest = first.copy()
-    bounds = np.append(first, m)
-    for g in np.flatnonzero(multi):
-        largest[g] += int(np.argmax(counts[bounds[g] : bounds[g + 1]]))
-    outside = np.flatnonzero(many & (labels != largest.take(v.group)))
-    if 2 * outside.size < np.count_nonzero(many):
-        a, b = v.lookup(outside, _REACH)
-    else:
-        a, b = v.lookup(np.flatnonzero(many), _REACH_HALF)
-    across = labels.take(a) != labels.take(b)
-    a, b = a[across], b[across]
-    near = _within(v.rep_xyz, a, b, d2)
-    if near.any():
-        labels = components(m, labels.take(a[near]), labels.take(b[near])).take(labels)
-    # all point pairs, only of the voxel pairs still across whose representatives did not link
-    unsure = (labels.take(a) != labels.take(b)) & ((v.size.take(a) > 1) | (v.size.take(b) > 1))
-    if unsure.any():
-        x, y = _point_links(pt, v, labels, a[unsure], b[unsure], math.sqrt(d2))
-        if x.size:
-            labels = components(m, labels.take(x), labels.take(y)).take(labels)
-    return labels
+def kernel(fn):
+    """``numba.njit`` with its machine code cached on disk where a writable cache directory
+    exists (``NUMBA_CACHE_DIR``, the package's ``__pycache__``, the user's cache), compiled
+    afresh in each process where none does (a read-only container without ``NUMBA_CACHE_DIR``)
+    instead of numba's error."""
+    try:
+        return numba.njit(cache=True)(fn)
+    except RuntimeError:  # "cannot cache function ...: no locator available"
+        return numba.njit(fn)
+
+
+def voxel_side(distance_m: float) -> float:
+    """Voxel side for link distance ``distance_m``: its diagonal just under the distance."""
+    return distance_m / math.sqrt(3.0) * (1.0 - 1e-9)
+
+
+@kernel
+def _find(parent: np.ndarray, a: int) -> int:
+    root = a
+    while parent[root] != root:
+        root = parent[root]
+    while parent[a] != root:  # path compression
+        parent[a], a = root, parent[a]
+    return root
+
+
+@kernel
+def _linked(pt, order, start_a, end_a, start_b, end_b, d2) -> bool:
+    """Whether some point of the first run of ``order`` is within sqrt(d2) of one of the second."""
+    for p in range(start_a, end_a):
+        a = order[p]
+        x, y, z = pt[0, a], pt[1, a], pt[2, a]
+        for q in range(start_b, end_b):
+            b = order[q]
+            dx, dy, dz = x - pt[0, b], y - pt[1, b], z - pt[2, b]
+            if dx * dx + dy * dy + dz * dz <= d2:
+                return True
+    return False
+
+
+@kernel
+def _voxels(keys, cells):
+    """(order, vstart, vkeys): the point indices grouped by voxel, where each voxel's run starts
+    (and the end), and each voxel's key. In a dense grid of ``cells`` keys voxels are numbered
+    by first appearance and grouped by a counting sort (numba's sorts are several times slower
+    than numpy's); otherwise by an argsort, in key order."""
+    n = keys.size
+    if cells > _DENSE_CELLS_MAX:
+        order = np.argsort(keys)
+        starts = [0]
+        for p in range(1, n):
+            if keys[order[p]] != keys[order[p - 1]]:
+                starts.append(p)
+        starts.append(n)
+        vstart = np.array(starts, dtype=np.int64)
+        vkeys = np.empty(vstart.size - 1, dtype=np.int64)
+        for v in range(vkeys.size):
+            vkeys[v] = keys[order[vstart[v]]]
+        return order, vstart, vkeys, np.zeros(0, dtype=np.int32)
+    grid = np.full(cells, -1, dtype=np.int32)
+    vid = np.empty(n, dtype=np.int64)
+    m = 0
+    for p in range(n):
+        w = grid[keys[p]]
+        if w < 0:
+            w = m
+            grid[keys[p]] = m
+            m += 1
+        vid[p] = w
+    vstart = np.zeros(m + 1, dtype=np.int64)
+    for p in range(n):
+        vstart[vid[p] + 1] += 1
+    for v in range(m):
+        vstart[v + 1] += vstart[v]
+    fill = vstart[:-1].copy()
+    order = np.empty(n, dtype=np.int64)
+    vkeys = np.empty(m, dtype=np.int64)
+    for p in range(n):
+        v = vid[p]
+        order[fill[v]] = p
+        fill[v] += 1
+        vkeys[v] = keys[p]
+    return order, vstart, vkeys, grid
+
+
+@kernel
+def _set_labels(pt, lo, hi, side, d2, near, far, out) -> None:
+    """Component labels of the points ``lo:hi`` of (3, N) ``pt``, written into ``out[lo:hi]``."""
+    n = hi - lo
+    p3 = pt[:, lo:hi]
+    vox = np.empty((3, n), dtype=np.int64)
+    for a in range(3):
+        for p in range(n):
+            vox[a, p] = np.int64(math.floor(p3[a, p] / side))
+    vmin = np.empty(3, dtype=np.int64)
+    dims = np.empty(3, dtype=np.int64)
+    for a in range(3):
+        vmin[a] = vox[a].min()
+        dims[a] = vox[a].max() - vmin[a] + 1
+    s0, s1 = dims[1] * dims[2], dims[2]
+    keys = (vox[0] - vmin[0]) * s0 + (vox[1] - vmin[1]) * s1 + (vox[2] - vmin[2])
+    order, vstart, vkeys, grid = _voxels(keys, dims[0] * s0)
+    dense = grid.size > 0
+    m = vkeys.size
+    parent = np.arange(m)
+    left = m  # components left: one means the set is done
+    for offsets in (near, far):
+        for v in range(m):
+            if left == 1:
+                break
+            p0 = order[vstart[v]]
+            i, j, k = vox[0, p0], vox[1, p0], vox[2, p0]
+            for o in range(offsets.shape[0]):
+                ii, jj, kk = i + offsets[o, 0], j + offsets[o, 1], k + offsets[o, 2]
+                if not (
+                    vmin[0] <= ii < vmin[0] + dims[0]
+                    and vmin[1] <= jj < vmin[1] + dims[1]
+                    and vmin[2] <= kk < vmin[2] + dims[2]
+                ):
+                    continue
+                key = (ii - vmin[0]) * s0 + (jj - vmin[1]) * s1 + (kk - vmin[2])
+                if dense:
+                    w = grid[key]
+                else:
+                    w = np.searchsorted(vkeys, key)
+                    if w >= m or vkeys[w] != key:
+                        w = -1
+                if w < 0:
+                    continue
+                rv, rw = _find(parent, v), _find(parent, w)
+                if rv == rw:
+                    continue
+                if _linked(p3, order, vstart[v], vstart[v + 1], vstart[w], vstart[w + 1], d2):
+                    if vkeys[rv] < vkeys[rw]:  # the root stays the lowest voxel by key
+                        parent[rw] = rv
+                    else:
+                        parent[rv] = rw
+                    left -= 1
+    roots = [v for v in range(m) if _find(parent, v) == v]
+    root_keys = np.array([vkeys[r] for r in roots], dtype=np.int64)
+    rank = np.empty(m, dtype=np.int64)
+    by_key = np.argsort(root_keys)  # few components
+    for c in range(by_key.size):
+        rank[roots[by_key[c]]] = c
+    for v in range(m):
+        label = rank[_find(parent, v)]
+        for p in range(vstart[v], vstart[v + 1]):
+            out[lo + order[p]] = label
+
+
+@kernel
+def _components(pt, starts, sizes, side, d2, near, far):
+    out = np.zeros(pt.shape[1], dtype=np.int64)
+    for g in range(starts.size):
+        if sizes[g] > 1:
+            _set_labels(pt, starts[g], starts[g] + sizes[g], side, d2, near, far, out)
+    return out
 
 
 def set_components(pt: np.ndarray, sizes: np.ndarray, distance_m: float) -> np.ndarray:
-    """(N,) component label of each of the (3, N) points, which are consecutive non-empty sets
-    of ``sizes`` points; labels restart at 0 in each set and are numbered in the order of each
-    component's lowest voxel key, so they do not depend on the order in which links are found,
-    nor on which sets are processed together."""
+    """(N,) component label of each of the (3, N) float64 points, which are consecutive sets of
+    ``sizes`` points; labels restart at 0 in each set (see the module's numbering)."""
+    sizes = np.asarray(sizes, dtype=np.int64)
     starts = np.cumsum(sizes) - sizes
-    v = _voxelize(pt, starts, sizes, distance_m / math.sqrt(3.0) * (1.0 - 1e-9))
-    first = np.searchsorted(v.group, np.arange(starts.size))  # each set's first voxel
-    labels = _parts(v, first, pt, distance_m * distance_m)
-    # roots are each component's lowest voxel: counting roots ranks them by voxel key
-    ranks = np.cumsum(labels == np.arange(labels.size)) - 1
-    local = ranks.take(labels) - ranks.take(first).take(v.group)
-    out = np.empty(pt.shape[1], dtype=np.int64)
-    out[v.order] = np.repeat(local, v.size)
-    return out
+    pt = np.ascontiguousarray(pt, dtype=np.float64)
+    side = voxel_side(distance_m)
+    return _components(pt, starts, sizes, side, distance_m * distance_m, _NEAR, _FAR)
 
 
 def linked_components(point_sets: list[np.ndarray], distance_m: float) -> list[np.ndarray]:
@@ -265,9 +220,124 @@ def linked_components(point_sets: list[np.ndarray], distance_m: float) -> list[n
     links of length <= ``distance_m`` (see ``set_components``)."""
     sets = [np.asarray(p, dtype=np.float64).reshape(-1, 3) for p in point_sets]
     sizes = np.array([p.shape[0] for p in sets], dtype=np.int64)
+    pt = np.concatenate(sets).T if sets else np.zeros((3, 0))
+    flat = set_components(pt, sizes, distance_m)
     starts = np.cumsum(sizes) - sizes
-    flat = np.zeros(int(sizes.sum()), dtype=np.int64)
-    if flat.size > 1:  # empty sets hold no point to skip
-        pt = np.ascontiguousarray(np.concatenate(sets).T)  # (3, N) rows
-        flat = set_components(pt, sizes[sizes > 0], distance_m)
     return [flat[s : s + n] for s, n in zip(starts.tolist(), sizes.tolist(), strict=True)]
+
+
+@kernel
+def _select_kth(a, kth):
+    """The ``kth`` smallest of ``a`` (0-based), ``a`` reordered so that ``a[:kth]`` are at most
+    it and ``a[kth + 1:]`` at least it (Hoare's selection; NaN-free values)."""
+    lo, hi = 0, a.size - 1
+    while lo < hi:
+        pivot = a[(lo + hi) // 2]
+        i, j = lo, hi
+        while i <= j:
+            while a[i] < pivot:
+                i += 1
+            while a[j] > pivot:
+                j -= 1
+            if i <= j:
+                a[i], a[j] = a[j], a[i]
+                i += 1
+                j -= 1
+        if kth <= j:
+            hi = j
+        elif kth >= i:
+            lo = i
+        else:
+            break
+    return a[kth]
+
+
+@kernel
+def _select_set(labels, dist, lo, hi, min_points, kept, k_sizes, k_medians, k_at):
+    """Kept clusters of the points ``lo:hi`` (ids into ``kept``, sizes and medians appended at
+    ``k_at``); returns (number kept, selected id or -1)."""
+    n = hi - lo
+    if n == 0:
+        return 0, -1
+    c = labels[lo:hi].max() + 1
+    counts = np.zeros(c, dtype=np.int64)
+    for p in range(lo, hi):
+        counts[labels[p]] += 1
+    ids = np.full(c, -1, dtype=np.int64)
+    k = 0
+    for q in range(c):
+        if counts[q] >= min_points:
+            ids[q] = k
+            k_sizes[k_at + k] = counts[q]
+            k += 1
+    if k == 0:
+        kept[lo:hi] = -1
+        return 0, -1
+    first = np.zeros(k + 1, dtype=np.int64)  # each kept cluster's slice of the distances
+    for q in range(k):
+        first[q + 1] = first[q] + k_sizes[k_at + q]
+    fill = first[:-1].copy()
+    ds = np.empty(first[k])
+    for p in range(lo, hi):
+        q = ids[labels[p]]
+        kept[p] = q
+        if q >= 0:
+            ds[fill[q]] = dist[p]
+            fill[q] += 1
+    best = -1
+    for q in range(k):
+        part = ds[first[q] : first[q + 1]]
+        size = part.size
+        low = _select_kth(part, (size - 1) // 2)
+        high = low if size % 2 else part[size // 2 :].min()  # the next order statistic
+        median = 0.5 * (low + high)
+        k_medians[k_at + q] = median
+        if best < 0:
+            best = q
+        else:
+            b_median, b_size = k_medians[k_at + best], k_sizes[k_at + best]
+            if median < b_median or (median == b_median and size > b_size):
+                best = q  # ties on (median, size) keep the lower id
+    return k, best
+
+
+@kernel
+def _select(labels, dist, starts, sizes, min_points):
+    n_sets = starts.size
+    kept = np.empty(labels.size, dtype=np.int64)
+    k_sizes = np.empty(labels.size, dtype=np.int64)
+    k_medians = np.empty(labels.size)
+    k_start = np.zeros(n_sets + 1, dtype=np.int64)
+    selected = np.full(n_sets, -1, dtype=np.int64)
+    for g in range(n_sets):
+        lo = starts[g]
+        k, best = _select_set(
+            labels, dist, lo, lo + sizes[g], min_points, kept, k_sizes, k_medians, k_start[g]
+        )
+        k_start[g + 1] = k_start[g] + k
+        selected[g] = best
+    return kept, k_sizes, k_medians, k_start, selected
+
+
+def select_clusters(
+    labels: np.ndarray, dist: np.ndarray, sizes: np.ndarray, min_points: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per consecutive set of ``sizes`` labelled points with distances ``dist``: the clusters of
+    at least ``min_points`` kept, numbered 0.. in label order (``kept``, -1 for the others), their
+    sizes and median distances (set g's at ``k_start[g]:k_start[g + 1]``), and the selected one
+    (smallest median, then the larger cluster, then the lower id; -1 when none is kept)."""
+    sizes = np.asarray(sizes, dtype=np.int64)
+    starts = np.cumsum(sizes) - sizes
+    kept, k_sizes, k_medians, k_start, selected = _select(
+        labels, np.asarray(dist, dtype=np.float64), starts, sizes, int(min_points)
+    )
+    k = int(k_start[-1])
+    return kept, k_sizes[:k], k_medians[:k], k_start, selected
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) the kernels, on a few points, so that the first frame
+    a service takes does not wait for the compiler."""
+    pts = np.array([[0.0, 0.0, 1.0], [0.05, 0.0, 1.0], [5.0, 0.0, 1.0]])
+    labels = set_components(pts.T, np.array([3]), 0.12)
+    select_clusters(labels, np.ones(3), np.array([3]), 1)

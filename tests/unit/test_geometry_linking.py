@@ -5,9 +5,8 @@ import pytest
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial.distance import pdist, squareform
 
-from navpatch.services.geometry import linking
 from navpatch.services.geometry.cluster import euclidean_clusters, euclidean_clusters_many
-from navpatch.services.geometry.linking import components, linked_components
+from navpatch.services.geometry.linking import linked_components, select_clusters
 
 D = 0.12
 
@@ -36,11 +35,46 @@ def _rings(dv: float, dh: float) -> np.ndarray:
     return np.c_[x.ravel(), y, z.ravel()]
 
 
-def test_components_of_a_small_graph_by_hand():
-    # 0-1, 2-3-4, 5 alone: each node gets the lowest id of its component
-    labels = components(6, np.array([1, 3, 4]), np.array([0, 2, 3]))
-    assert labels.tolist() == [0, 0, 2, 2, 2, 5]
-    assert components(3, np.zeros(0), np.zeros(0)).tolist() == [0, 1, 2]
+def test_labels_follow_the_lowest_voxel_not_the_input_order():
+    # by hand, d = 0.12 (voxel side 0.0693): a pair at x = 1.0 m listed first, a pair at
+    # x = -1.0 m, a lone point at x = 0; components are numbered by their lowest voxel in
+    # (x, y, z) order, so the x = -1 pair is 0, the lone point 1, the x = 1 pair 2
+    pts = np.array(
+        [[1.0, 0, 2], [1.1, 0, 2], [-1.0, 0, 2], [0.0, 0, 2], [-0.9, 0.05, 2]], dtype=float
+    )
+    assert linked_components([pts], D)[0].tolist() == [2, 2, 0, 1, 0]
+    # 0.12 exactly links (<= d); a hair beyond does not
+    assert linked_components([np.array([[0, 0, 0], [0.12, 0, 0.0]])], D)[0].tolist() == [0, 0]
+    far = np.array([[0, 0, 0], [0.12 + 1e-9, 0, 0.0]])
+    assert linked_components([far], D)[0].tolist() == [0, 1]
+
+
+def test_far_strays_take_the_sparse_lookup_and_stay_exact():
+    # points kilometres apart make a set's voxel block far larger than the dense grid's
+    # 2**22 cells: neighbours are then found by binary search in the sorted voxel keys
+    rng = np.random.default_rng(8)
+    pts = np.vstack([_blobs(rng, 300, 0.05), [[3000.0, -2000.0, 900.0], [3000.05, -2000, 900]]])
+    assert _same_partition(linked_components([pts], D)[0], _reference(pts))
+
+
+def test_selection_by_hand():
+    # one set of 7 points: cluster 0 (3 points at distances 1, 2, 9: median 2), cluster 1
+    # (2 points, 1 and 3: median 2), cluster 2 (2 points, 0.5 and 0.7: median 0.6, nearest).
+    # min_points 2 keeps all three and selects cluster 2; min_points 3 keeps cluster 0 only
+    labels = np.array([0, 1, 0, 2, 1, 0, 2])
+    dist = np.array([1.0, 1.0, 2.0, 0.5, 3.0, 9.0, 0.7])
+    kept, sizes, medians, k_start, selected = select_clusters(labels, dist, np.array([7]), 2)
+    assert kept.tolist() == [0, 1, 0, 2, 1, 0, 2]
+    assert sizes.tolist() == [3, 2, 2] and medians.tolist() == [2.0, 2.0, 0.6]
+    assert selected.tolist() == [2]
+    kept, sizes, medians, k_start, selected = select_clusters(labels, dist, np.array([7]), 3)
+    assert kept.tolist() == [0, -1, 0, -1, -1, 0, -1] and medians.tolist() == [2.0]
+    assert selected.tolist() == [0] and k_start.tolist() == [0, 1]
+    # a tie on the median goes to the larger cluster: drop cluster 2's points
+    kept, sizes, medians, k_start, selected = select_clusters(
+        labels[[0, 1, 2, 4, 5]], dist[[0, 1, 2, 4, 5]], np.array([5]), 2
+    )
+    assert medians.tolist() == [2.0, 2.0] and selected.tolist() == [0]
 
 
 def test_sets_linked_together_are_linked_apart():
@@ -54,10 +88,8 @@ def test_sets_linked_together_are_linked_apart():
         assert _same_partition(labels, _reference(pts))
 
 
-@pytest.mark.parametrize("pairs_compared", [0, 20_000])
-def test_dense_objects_just_apart_and_just_linked(pairs_compared, monkeypatch):
-    # two dense cubes 0.13 m apart are two clusters, 0.11 m apart one; 0 forces the k-d tree
-    monkeypatch.setattr(linking, "_ENUMERATED_PAIRS", pairs_compared)
+def test_dense_objects_just_apart_and_just_linked():
+    # two dense cubes 0.13 m apart are two clusters, 0.11 m apart one
     rng = np.random.default_rng(0)
     a = rng.uniform(0.0, 0.3, (1500, 3))
     for gap, n_clusters in [(0.13, 2), (0.11, 1)]:
@@ -73,8 +105,7 @@ def test_scan_lines_match_all_pairs(dv, dh):
     assert _same_partition(linked_components([pts], D)[0], _reference(pts))
 
 
-def test_exact_with_every_point_pair_compared_by_the_tree(monkeypatch):
-    monkeypatch.setattr(linking, "_ENUMERATED_PAIRS", 0)
+def test_blobs_of_every_density_match_all_pairs():
     rng = np.random.default_rng(11)
     for _ in range(30):
         pts = _blobs(rng, int(rng.integers(2, 300)), float(rng.uniform(0.005, 0.2)))
@@ -91,11 +122,11 @@ def test_euclidean_clusters_of_many_sets_equal_one_by_one():
         assert many.selected == one.selected
 
 
-def test_overlapping_sets_never_link_through_the_kd_tree_branch():
-    # set 0: two dense blobs 0.13 m apart (too far to link; ~1e6 point pairs across them send
-    # the exact check to the k-d tree); set 1: the same blobs moved so that its second blob
-    # overlaps set 0's first. Links found there between the sets' points must be dropped: each
-    # set keeps its own two components, labelled from 0 (negative labels once crashed geometry)
+def test_overlapping_sets_never_link():
+    # set 0: two dense blobs 0.13 m apart (too far to link: ~1e6 point pairs across them);
+    # set 1: the same blobs moved so that its second blob overlaps set 0's first. No link may
+    # cross between the sets' points: each set keeps its own two components, labelled from 0
+    # (negative labels once crashed geometry)
     rng = np.random.default_rng(0)
 
     def blob(x: float) -> np.ndarray:
@@ -107,3 +138,28 @@ def test_overlapping_sets_never_link_through_the_kd_tree_branch():
     for labels in linked_components([a, b], D):
         assert labels.min() == 0 and labels.max() == 1
         assert (labels[:3000] == labels[0]).all() and (labels[3000:] != labels[0]).all()
+
+
+def test_kernels_compile_without_a_writable_cache():
+    # a read-only container without NUMBA_CACHE_DIR: numba finds no cache location and would
+    # refuse the decorator; the kernels are then compiled in the process, with the same labels
+    import os
+    import subprocess
+    import sys
+
+    env = dict(
+        os.environ,
+        NUMBA_CACHE_LOCATOR_CLASSES="UserProvidedCacheLocator",
+        NUMBA_CACHE_DIR="/proc/navpatch-no-such-dir",
+    )
+    code = (
+        "import numpy as np\n"
+        "from navpatch.services.geometry.linking import linked_components\n"
+        "p = np.array([[1.0, 0, 2], [1.1, 0, 2], [-1.0, 0, 2], [0.0, 0, 2]])\n"
+        "print(linked_components([p], 0.12)[0].tolist())\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300
+    )
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[2, 2, 0, 1]"
