@@ -40,13 +40,13 @@ from navpatch.shared.messages import (
 from navpatch.shared.schemas import MAP_LIMIT_M, Action, Modality, Transform
 from navpatch.shared.view import view_change, view_of
 
-from .candidates import POINT_RANGE_LIMIT_M, frame_candidates
+from .candidates import POINT_RANGE_LIMIT_M, FrameMasks, frame_candidates
 from .cluster import Clusters, euclidean_clusters_many
 from .config import GeometryConfig
 from .extrinsics import camera_matrices, sensor_in_camera
 from .observations import Support, instance_message
 from .points import ProjectedPoints, project_lidar
-from .quality import admit, border_counts, modality_quality
+from .quality import admit, modality_quality
 from .regions import add_region, extend_region, ground_xy, mean_xy, remove_region
 from .sync import FrameSync, SyncedFrame
 
@@ -147,14 +147,14 @@ def _support(
 def _instance(
     index: int,
     det: Detection,
-    mask: np.ndarray,
+    n_int: int,
+    n_tot: int,
     candidates: list[tuple[Modality, np.ndarray, Clusters]],
     frame: _Frame,
     cfg: GeometryConfig,
     counters: Counter[str],
 ) -> InstanceObservation:
     """Everything geometry says about one detection, from its mask and clustered candidates."""
-    n_int, n_tot = border_counts(mask, cfg.border_band_px)
     supports = [_support(det, m, c, k, frame, cfg, counters) for m, c, k in candidates]
     qualities = [
         modality_quality(n_int, n_tot, s.n_cand, s.n_clu, cfg.n_ref(s.modality)) for s in supports
@@ -210,7 +210,12 @@ def observe(
         map_bounded=max(abs(float(T_map_cam[0, 3])), abs(float(T_map_cam[1, 3])))
         <= MAP_LIMIT_M - _MAP_MARGIN_M,
     )
-    masks = [det.mask.to_array() for det in detections.detections]
+    masks = FrameMasks.of(
+        [d.mask.bits for d in detections.detections],
+        detections.image_height,
+        detections.image_width,
+        config.border_band_px,
+    )
     candidates = frame_candidates(
         masks,
         frame.lidar,
@@ -229,10 +234,17 @@ def observe(
         )
     )
     observations = [
-        _instance(k, det, mask, [(m, c, next(clusters)) for m, c in cands], frame, config, counters)
-        for k, (det, mask, cands) in enumerate(
-            zip(detections.detections, masks, candidates, strict=True)
+        _instance(
+            k,
+            det,
+            int(masks.n_int[k]),
+            masks.n_tot(k),
+            [(m, c, next(clusters)) for m, c in cands],
+            frame,
+            config,
+            counters,
         )
+        for k, (det, cands) in enumerate(zip(detections.detections, candidates, strict=True))
     ]
     then = detections.proposal_view
     return ObservationSet(

@@ -16,24 +16,24 @@ Neighbours are found in a dense voxel-id grid of each set's bounding block when 
 otherwise by binary search in the sorted voxel keys (a far stray point makes the block huge).
 Labels restart at 0 in each set and are numbered by each component's lowest voxel in (x, y, z)
 lexicographic order of the voxel indices, so they depend neither on the order in which links are
-found nor on which sets are processed together. ``select_clusters`` then drops small clusters and
-takes each set's nearest one by median distance to the camera.
+found nor on which sets are processed together (``cluster`` then selects a cluster per set).
 
 The loops are compiled with numba, because the same search written as vectorised numpy costs
 some 60 calls of fixed overhead per frame: on the benchmark frame (8 sets, 7200 points, 2-core
 machine) clustering and selection took 1.15 ms that way and take 0.47 ms compiled, and after
 150 ms idle, as a 6 Hz worker is between frames, 2.3 ms against 1.2 ms. numba's sorts are several
 times slower than numpy's, so voxels are grouped by a counting sort and medians are found by
-selection. The machine code is cached (``kernel``): in ``NUMBA_CACHE_DIR`` when it is set, else
-beside this file; ``warm_up`` compiles or loads it before a service declares itself ready.
+selection. The machine code is cached (``kernels.kernel``); ``kernels.warm_up`` compiles or
+loads it before a service declares itself ready.
 """
 
 from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
+
+from .kernels import kernel
 
 _DENSE_CELLS_MAX = 1 << 22  # voxel-id grid of a set's block when it has at most this many cells
 _NEAR = np.array([o for o in np.ndindex(3, 3, 3) if o > (1, 1, 1)], dtype=np.int64) - 1
@@ -44,17 +44,6 @@ _FAR = (
     )
     - 2
 )  # with _NEAR: the 62 of the 124 voxels within two whose (i, j, k) is larger
-
-
-def kernel(fn):
-    """``numba.njit`` with its machine code cached on disk where a writable cache directory
-    exists (``NUMBA_CACHE_DIR``, the package's ``__pycache__``, the user's cache), compiled
-    afresh in each process where none does (a read-only container without ``NUMBA_CACHE_DIR``)
-    instead of numba's error."""
-    try:
-        return numba.njit(cache=True)(fn)
-    except RuntimeError:  # "cannot cache function ...: no locator available"
-        return numba.njit(fn)
 
 
 def voxel_side(distance_m: float) -> float:
@@ -226,118 +215,8 @@ def linked_components(point_sets: list[np.ndarray], distance_m: float) -> list[n
     return [flat[s : s + n] for s, n in zip(starts.tolist(), sizes.tolist(), strict=True)]
 
 
-@kernel
-def _select_kth(a, kth):
-    """The ``kth`` smallest of ``a`` (0-based), ``a`` reordered so that ``a[:kth]`` are at most
-    it and ``a[kth + 1:]`` at least it (Hoare's selection; NaN-free values)."""
-    lo, hi = 0, a.size - 1
-    while lo < hi:
-        pivot = a[(lo + hi) // 2]
-        i, j = lo, hi
-        while i <= j:
-            while a[i] < pivot:
-                i += 1
-            while a[j] > pivot:
-                j -= 1
-            if i <= j:
-                a[i], a[j] = a[j], a[i]
-                i += 1
-                j -= 1
-        if kth <= j:
-            hi = j
-        elif kth >= i:
-            lo = i
-        else:
-            break
-    return a[kth]
-
-
-@kernel
-def _select_set(labels, dist, lo, hi, min_points, kept, k_sizes, k_medians, k_at):
-    """Kept clusters of the points ``lo:hi`` (ids into ``kept``, sizes and medians appended at
-    ``k_at``); returns (number kept, selected id or -1)."""
-    n = hi - lo
-    if n == 0:
-        return 0, -1
-    c = labels[lo:hi].max() + 1
-    counts = np.zeros(c, dtype=np.int64)
-    for p in range(lo, hi):
-        counts[labels[p]] += 1
-    ids = np.full(c, -1, dtype=np.int64)
-    k = 0
-    for q in range(c):
-        if counts[q] >= min_points:
-            ids[q] = k
-            k_sizes[k_at + k] = counts[q]
-            k += 1
-    if k == 0:
-        kept[lo:hi] = -1
-        return 0, -1
-    first = np.zeros(k + 1, dtype=np.int64)  # each kept cluster's slice of the distances
-    for q in range(k):
-        first[q + 1] = first[q] + k_sizes[k_at + q]
-    fill = first[:-1].copy()
-    ds = np.empty(first[k])
-    for p in range(lo, hi):
-        q = ids[labels[p]]
-        kept[p] = q
-        if q >= 0:
-            ds[fill[q]] = dist[p]
-            fill[q] += 1
-    best = -1
-    for q in range(k):
-        part = ds[first[q] : first[q + 1]]
-        size = part.size
-        low = _select_kth(part, (size - 1) // 2)
-        high = low if size % 2 else part[size // 2 :].min()  # the next order statistic
-        median = 0.5 * (low + high)
-        k_medians[k_at + q] = median
-        if best < 0:
-            best = q
-        else:
-            b_median, b_size = k_medians[k_at + best], k_sizes[k_at + best]
-            if median < b_median or (median == b_median and size > b_size):
-                best = q  # ties on (median, size) keep the lower id
-    return k, best
-
-
-@kernel
-def _select(labels, dist, starts, sizes, min_points):
-    n_sets = starts.size
-    kept = np.empty(labels.size, dtype=np.int64)
-    k_sizes = np.empty(labels.size, dtype=np.int64)
-    k_medians = np.empty(labels.size)
-    k_start = np.zeros(n_sets + 1, dtype=np.int64)
-    selected = np.full(n_sets, -1, dtype=np.int64)
-    for g in range(n_sets):
-        lo = starts[g]
-        k, best = _select_set(
-            labels, dist, lo, lo + sizes[g], min_points, kept, k_sizes, k_medians, k_start[g]
-        )
-        k_start[g + 1] = k_start[g] + k
-        selected[g] = best
-    return kept, k_sizes, k_medians, k_start, selected
-
-
-def select_clusters(
-    labels: np.ndarray, dist: np.ndarray, sizes: np.ndarray, min_points: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Per consecutive set of ``sizes`` labelled points with distances ``dist``: the clusters of
-    at least ``min_points`` kept, numbered 0.. in label order (``kept``, -1 for the others), their
-    sizes and median distances (set g's at ``k_start[g]:k_start[g + 1]``), and the selected one
-    (smallest median, then the larger cluster, then the lower id; -1 when none is kept)."""
-    sizes = np.asarray(sizes, dtype=np.int64)
-    starts = np.cumsum(sizes) - sizes
-    kept, k_sizes, k_medians, k_start, selected = _select(
-        labels, np.asarray(dist, dtype=np.float64), starts, sizes, int(min_points)
-    )
-    k = int(k_start[-1])
-    return kept, k_sizes[:k], k_medians[:k], k_start, selected
-
-
 def warm_up() -> None:
     """Compile (or load from the cache) the kernels, on a few points, so that the first frame
     a service takes does not wait for the compiler."""
     pts = np.array([[0.0, 0.0, 1.0], [0.05, 0.0, 1.0], [5.0, 0.0, 1.0]])
-    labels = set_components(pts.T, np.array([3]), 0.12)
-    select_clusters(labels, np.ones(3), np.array([3]), 1)
+    set_components(pts.T, np.array([3]), 0.12)

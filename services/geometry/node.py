@@ -17,7 +17,7 @@ from navpatch.shared.topics import T
 
 from .config import GeometryConfig
 from .core import GeometryCore, GeometryResult
-from .linking import warm_up
+from .kernels import warm_up
 
 
 class GeometryNode(Service):
@@ -25,7 +25,7 @@ class GeometryNode(Service):
 
     def __init__(self, bus: Bus, keys: Keys, config: GeometryConfig, **kw):
         super().__init__(bus, keys, **kw)
-        warm_up()  # the compiled clustering, before the first frame waits for it
+        warm_up()  # the compiled loops, before the first frame waits for it
         self.core = GeometryCore(config)
         self.out = self.output_topic(T.observations)
         self.on_topic(T.lidar, self._feed(self.core.push_lidar))

@@ -4,19 +4,21 @@ Candidates are returned in the camera optical frame (z forward, x right, y down)
 where clustering measures distances to the camera. Pixel convention: a point projects to
 ``u = fx*x/z + cx``, ``v = fy*y/z + cy`` and lands in column ``floor(u)``, row ``floor(v)``; a
 depth pixel is back-projected through its centre ``(col + 0.5, row + 0.5)``, so projection and
-back-projection are inverse to each other. Everything is vectorised numpy; decoded message arrays
-are read-only and are never written to.
+back-projection are inverse to each other. The per-point loops are compiled (``kernels``);
+decoded message arrays are read-only and are never written to.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 
 from navpatch.shared.schemas import Intrinsics
+
+from .kernels import POPCOUNT, depth_at_pixels, gather_in_masks, project_rows
+from .kernels import mask_pixels as _mask_pixels
 
 
 def transform_points(points: np.ndarray, matrix: np.ndarray) -> np.ndarray:
@@ -40,6 +42,14 @@ class ProjectedPoints:
         """(N,) row-major pixel index of each point in an ``image_shape`` image."""
         return self.rows * self.image_shape[1] + self.cols
 
+    def in_masks(self, bits: np.ndarray) -> list[np.ndarray]:
+        """Per row of the (K, B) packed masks (``Mask.bits``, numpy's big bit order) of the
+        image's shape, the (M_k, 3) points whose pixel is set in it: C-ordered slices of one
+        block (``kernels.gather_in_masks``)."""
+        block, ends = gather_in_masks(self.points_cam, self.pixels, np.ascontiguousarray(bits))
+        starts = [0, *ends[:-1].tolist()]
+        return [block[a:b] for a, b in zip(starts, ends.tolist(), strict=True)]
+
     def in_mask(self, mask: np.ndarray) -> np.ndarray:
         """(M, 3) the points whose pixel is True in a (H, W) boolean mask (pixels outside the
         mask's shape count as False, so a mask smaller than the intrinsics is safe).
@@ -50,7 +60,7 @@ class ProjectedPoints:
         """
         m = np.asarray(mask, dtype=bool)
         if m.shape == self.image_shape:
-            return self.points_cam.compress(m.reshape(-1).take(self.pixels), axis=0)
+            return self.in_masks(np.packbits(m.reshape(1, -1), axis=1))[0]
         h, w = m.shape
         ok = (self.rows < h) & (self.cols < w)
         hit = np.zeros(self.rows.shape, dtype=bool)
@@ -58,42 +68,12 @@ class ProjectedPoints:
         return self.points_cam[hit]
 
 
-def _transform_rows(points: np.ndarray, matrix: np.ndarray) -> np.ndarray:
-    """(3, N) transformed coordinates, one row per axis: numpy is fastest on contiguous rows."""
-    m = np.asarray(matrix, dtype=np.float64)
-    p = np.asarray(points).reshape(-1, 3)
-    xyz = m[:3, :3] @ p.T.astype(np.float64)
-    xyz += m[:3, 3:4]
-    return xyz
-
-
-def _project_rows(xyz: np.ndarray, k: Intrinsics, min_z_m: float) -> ProjectedPoints:
-    """Project (3, N) camera-frame coordinates; keep z > min_z_m and pixels inside the image.
-
-    Each test narrows the points the next one computes on (most of a scan is behind the camera
-    or beside the image), with the same per-point arithmetic as projecting them all.
-    """
-    idx = np.flatnonzero(xyz[2] > min_z_m)
-    iz = 1.0 / xyz[2].take(idx)
-    u = k.fx * xyz[0].take(idx) * iz + k.cx
-    keep = np.flatnonzero((u >= 0) & (u < k.width))
-    idx, iz, u = idx.take(keep), iz.take(keep), u.take(keep)
-    v = k.fy * xyz[1].take(idx) * iz + k.cy
-    keep = np.flatnonzero((v >= 0) & (v < k.height))
-    idx, u, v = idx.take(keep), u.take(keep), v.take(keep)
-    # C-ordered points: every mask of the frame gathers rows of them (``in_mask``)
-    points = np.empty((idx.size, 3))
-    points[:, 0], points[:, 1], points[:, 2] = xyz[0].take(idx), xyz[1].take(idx), xyz[2].take(idx)
-    # u, v >= 0 here, so truncation is floor
-    return ProjectedPoints(points, v.astype(np.int64), u.astype(np.int64), (k.height, k.width))
-
-
 def project_points(
     points_cam: np.ndarray, intrinsics: Intrinsics, min_z_m: float = 0.01
 ) -> ProjectedPoints:
     """Project camera-frame points; keep those with ``z > min_z_m`` that land inside the image."""
-    xyz = np.ascontiguousarray(np.asarray(points_cam, dtype=np.float64).reshape(-1, 3).T)
-    return _project_rows(xyz, intrinsics, min_z_m)
+    p = np.ascontiguousarray(np.asarray(points_cam, dtype=np.float64).reshape(-1, 3))
+    return project_lidar(p, np.eye(4), intrinsics, min_z_m)
 
 
 def project_lidar(
@@ -102,8 +82,15 @@ def project_lidar(
     intrinsics: Intrinsics,
     min_z_m: float = 0.01,
 ) -> ProjectedPoints:
-    """A LiDAR scan moved into the camera frame and projected; done once per frame."""
-    return _project_rows(_transform_rows(points_lidar, T_cam_from_lidar), intrinsics, min_z_m)
+    """A LiDAR scan moved into the camera frame and projected; done once per frame (compiled:
+    ``kernels.project_rows``; the points are C-ordered rows, which every mask gathers)."""
+    k = intrinsics
+    p = np.ascontiguousarray(np.asarray(points_lidar).reshape(-1, 3))
+    if p.dtype not in (np.float32, np.float64):
+        p = p.astype(np.float64)
+    m = np.ascontiguousarray(T_cam_from_lidar, dtype=np.float64)
+    points, rows, cols = project_rows(p, m, k.fx, k.fy, k.cx, k.cy, k.width, k.height, min_z_m)
+    return ProjectedPoints(points, rows, cols, (k.height, k.width))
 
 
 def lidar_candidates(
@@ -133,68 +120,49 @@ def regular_stride(n: int, max_points: int) -> np.ndarray:
     return np.arange(0, n, k)
 
 
-def _valid_pixels(
-    flat_depth: np.ndarray, idx: np.ndarray, min_m: float, max_m: float, max_points: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """(row-major pixel index, depth) of the valid depth pixels among a mask's ascending
-    row-major pixel indices ``idx``, thinned to at most ``max_points`` (see
-    ``depth_candidates``)."""
-    z = flat_depth.take(idx)
-    # float64 bounds compare exactly as on float64 depth; z >= min_m > 0 already excludes NaN,
-    # -inf and 0, and z <= max_m excludes +inf
-    lo, hi = np.float64(min_m), np.float64(max_m)
-    valid = (z >= lo) & (z <= hi) if min_m > 0 else (z > 0) & (z <= hi)
-    if not math.isfinite(max_m):
-        valid &= np.isfinite(z)
-    idx, z = idx[valid], z[valid]
-    if z.size > max_points:
-        keep = regular_stride(z.size, max_points)
-        idx, z = idx.take(keep), z.take(keep)
-    return idx, z
-
-
 def depth_block(
     depth: np.ndarray,
     intrinsics: Intrinsics,
-    mask_pixels: list[np.ndarray],
+    masks: np.ndarray,
     min_m: float,
     max_m: float,
     max_points: int,
 ) -> tuple[np.ndarray, list[int]]:
-    """The ``depth_candidates`` of every mask of a frame, given as its ascending row-major
-    pixel indices, stacked in one (M, 3) C-ordered array, and the rows where each mask's points
-    end (the last mask's end left out, as ``np.split`` takes them).
+    """The ``depth_candidates`` of every row of the (K, H*W) boolean ``masks`` (row-major
+    pixels of the depth image's shape), stacked in one (M, 3) C-ordered array, and the rows
+    where each mask's points end (the last mask's end left out, as ``np.split`` takes them)."""
+    m = np.packbits(np.asarray(masks, dtype=bool).reshape(len(masks), -1), axis=1)
+    pixels, ends, _ = mask_pixels(m, np.asarray(depth).size, np.asarray(depth).shape[1], 0)
+    block, ends = depth_at_masks(depth, intrinsics, pixels, ends, min_m, max_m, max_points)
+    return block, ends[:-1].tolist()
 
-    The valid pixels are found mask by mask; the back-projection, elementwise, runs once on
-    all of them (the same operations on each pixel, so the same numbers), which saves the
-    fixed cost of its dozen numpy calls for every mask but one. Each coordinate is written
-    straight into its column (``out=``) instead of being stacked after.
-    """
+
+def mask_pixels(bits: np.ndarray, n: int, width: int, band: int):
+    """``kernels.mask_pixels`` of (K, B) packed masks of ``n`` pixels in ``width``-wide rows:
+    (ascending set pixels, mask after mask; each mask's end; each mask's N_int for ``band``)."""
+    return _mask_pixels(np.ascontiguousarray(bits), n, width, band, POPCOUNT)
+
+
+def depth_at_masks(depth, intrinsics, pixels, ends, min_m, max_m, max_points):
+    """``kernels.depth_at_pixels`` on a depth image: (block, each mask's end in it)."""
     d = np.asarray(depth)
-    flat = d.reshape(-1)
-    found = [_valid_pixels(flat, i, min_m, max_m, max_points) for i in mask_pixels]
-    if not found:
-        return np.zeros((0, 3)), []
-    idx = np.concatenate([i for i, _ in found])
-    z = np.concatenate([v for _, v in found]).astype(np.float64)
-    # row and column as exact floats, without integer division: (idx + 0.5) / W lies at least
-    # 0.5 / W inside its row's interval, far beyond rounding for any image size
-    f = idx.astype(np.float64)
-    rows = np.floor((f + 0.5) / d.shape[1])
-    cols = f - rows * d.shape[1]
+    if d.dtype not in (np.float32, np.float64):
+        d = d.astype(np.float64)
+    flat = np.ascontiguousarray(d).reshape(-1)
     k = intrinsics
-    out = np.empty((z.size, 3))
-    # x = (cols + 0.5 - cx) * z / fx and y likewise, operation for operation
-    cols += 0.5
-    cols -= k.cx
-    cols *= z
-    np.divide(cols, k.fx, out=out[:, 0])
-    rows += 0.5
-    rows -= k.cy
-    rows *= z
-    np.divide(rows, k.fy, out=out[:, 1])
-    out[:, 2] = z
-    return out, np.cumsum([i.size for i, _ in found[:-1]]).tolist()
+    return depth_at_pixels(
+        flat,
+        d.shape[1],
+        pixels,
+        ends,
+        float(min_m),
+        float(max_m),
+        int(max_points),
+        k.fx,
+        k.fy,
+        k.cx,
+        k.cy,
+    )
 
 
 def depth_candidates(
@@ -210,5 +178,5 @@ def depth_candidates(
     Valid: finite, positive and within ``[min_m, max_m]`` (0, NaN and inf mark invalid pixels).
     More than ``max_points`` valid pixels are thinned by ``regular_stride`` in row-major order.
     """
-    idx = np.flatnonzero(np.asarray(mask, dtype=bool).reshape(-1))  # row-major pixel indices
-    return depth_block(depth, intrinsics, [idx], min_m, max_m, max_points)[0]
+    m = np.asarray(mask, dtype=bool).reshape(1, -1)
+    return depth_block(depth, intrinsics, m, min_m, max_m, max_points)[0]

@@ -13,10 +13,21 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.sparse.csgraph import connected_components
 
-from navpatch.services.geometry.candidates import POINT_RANGE_LIMIT_M, all_near, within_range
+from navpatch.services.geometry.candidates import (
+    POINT_RANGE_LIMIT_M,
+    FrameMasks,
+    all_near,
+    within_range,
+)
 from navpatch.services.geometry.cluster import euclidean_clusters
 from navpatch.services.geometry.extrinsics import camera_matrices, sensor_in_camera
-from navpatch.services.geometry.points import depth_block, depth_candidates
+from navpatch.services.geometry.points import (
+    depth_block,
+    depth_candidates,
+    project_lidar,
+    project_points,
+)
+from navpatch.services.geometry.quality import border_counts
 from navpatch.services.geometry.regions import add_region, percentile_linear
 from navpatch.shared.grid import Region
 from navpatch.shared.schemas import Intrinsics, Transform
@@ -100,8 +111,7 @@ def _plain_depth_candidates(depth, mask, min_m, max_m, max_points):
 )
 def test_depth_block_is_each_mask_back_projected(depth, masks, bounds, max_points):
     lo, hi = bounds
-    pixels = [np.flatnonzero(m.reshape(-1)) for m in masks]
-    block, cuts = depth_block(depth, K, pixels, lo, hi, max_points)
+    block, cuts = depth_block(depth, K, np.stack(masks).reshape(len(masks), -1), lo, hi, max_points)
     assert block.flags.c_contiguous and block.shape[1] == 3
     for got, mask in zip(np.split(block, cuts), masks, strict=True):
         want = _plain_depth_candidates(depth, mask, lo, hi, max_points)
@@ -209,3 +219,62 @@ def test_selection_is_the_nearest_kept_cluster(points, distance_m, min_points):
     assert c.median_distance_m[c.selected] == medians[best]
     if len(ties) == 1:
         assert c.selected_indices.tolist() == kept[best].tolist()
+
+
+@SETTINGS
+@given(
+    st.integers(1, 13),
+    st.integers(1, 17),
+    st.integers(0, 4),
+    st.integers(0, 5),
+    st.integers(0, 2**31),
+    st.booleans(),
+)
+def test_frame_masks_are_the_unpacked_masks(h, w, k, band, seed, dirty_padding):
+    # the compiled scan of packed masks against the plain numpy of each unpacked mask: its set
+    # pixels, N_tot, and N_int of quality.border_counts; bits past the last pixel are padding
+    rng = np.random.default_rng(seed)
+    masks = rng.random((k, h, w)) < rng.random()
+    bits = [np.packbits(m.reshape(-1)) for m in masks]
+    if dirty_padding and (h * w) % 8:
+        for b in bits:
+            b[-1] |= 0xFF >> ((h * w) % 8)
+    fm = FrameMasks.of(bits, h, w, band)
+    starts = [0, *fm.ends[:-1].tolist()]
+    for j, m in enumerate(masks):
+        want = np.flatnonzero(m.reshape(-1))
+        assert fm.pixels[starts[j] : fm.ends[j]].tolist() == want.tolist()
+        assert (int(fm.n_int[j]), fm.n_tot(j)) == border_counts(m, band)
+        np.testing.assert_array_equal(fm.array(j), m)
+
+
+@SETTINGS
+@given(
+    arrays(
+        np.float32, st.tuples(st.integers(0, 300), st.just(3)), elements=st.floats(-8, 8, width=32)
+    ),
+    st.lists(arrays(np.bool_, (11, 15)), min_size=1, max_size=4),
+)
+def test_projection_and_mask_gathering_are_the_plain_numpy(pts, masks):
+    # the plain recipe: transform (by the BLAS, which may round the last bit otherwise than the
+    # compiled sum: the one tolerance of this module), z > 0.01, u = fx x / z + cx in [0, W),
+    # v likewise, pixel (floor v, floor u); then each mask's points by a boolean index
+    T = np.array([[0, -1, 0, 0.1], [0, 0, -1, 0.2], [1, 0, 0, -0.3], [0, 0, 0, 1.0]])
+    xyz = pts.astype(np.float64) @ T[:3, :3].T + T[:3, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = K.fx * xyz[:, 0] * (1.0 / xyz[:, 2]) + K.cx
+        v = K.fy * xyz[:, 1] * (1.0 / xyz[:, 2]) + K.cy
+    keep = (xyz[:, 2] > 0.01) & (u >= 0) & (u < K.width) & (v >= 0) & (v < K.height)
+    proj = project_lidar(pts, T, K)
+    np.testing.assert_allclose(proj.points_cam, xyz[keep], rtol=0, atol=1e-12)
+    assert proj.rows.tolist() == np.floor(v[keep]).astype(int).tolist()
+    assert proj.cols.tolist() == np.floor(u[keep]).astype(int).tolist()
+    bits = np.stack([np.packbits(m.reshape(-1)) for m in masks])
+    for got, m in zip(proj.in_masks(bits), masks, strict=True):
+        want = xyz[keep][m[proj.rows, proj.cols]]
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+        assert got.flags.c_contiguous
+        np.testing.assert_array_equal(proj.in_mask(m), got)
+    # camera-frame points projected again (no transform) land on the same pixels
+    again = project_points(proj.points_cam, K)
+    assert (again.rows.tolist(), again.cols.tolist()) == (proj.rows.tolist(), proj.cols.tolist())

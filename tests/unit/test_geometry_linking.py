@@ -5,8 +5,12 @@ import pytest
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial.distance import pdist, squareform
 
-from navpatch.services.geometry.cluster import euclidean_clusters, euclidean_clusters_many
-from navpatch.services.geometry.linking import linked_components, select_clusters
+from navpatch.services.geometry.cluster import (
+    euclidean_clusters,
+    euclidean_clusters_many,
+    select_clusters,
+)
+from navpatch.services.geometry.linking import linked_components
 
 D = 0.12
 
