@@ -44,6 +44,7 @@ from .candidates import POINT_RANGE_LIMIT_M, FrameMasks, frame_candidates
 from .cluster import Clusters, euclidean_clusters_many
 from .config import GeometryConfig
 from .extrinsics import camera_matrices, sensor_in_camera
+from .kernels import selected_ground
 from .observations import Support, instance_message
 from .points import ProjectedPoints, project_lidar
 from .quality import admit, modality_quality
@@ -116,6 +117,17 @@ def _support(
     no_region = det.action is Action.REMOVE and modality is not Modality.LIDAR  # SPEC
     if n_clu < cfg.min_selected_cluster_points or no_region:
         return Support(modality, len(cand_cam), n_clu, None, None)
+    use_floor = det.action is not Action.ADD and cfg.floor_band_m is not None
+    if frame.map_bounded:  # every step below in one compiled pass (``kernels``)
+        selected = -1 if clusters.selects_all else clusters.selected
+        xy, anchor = selected_ground(
+            cand_cam, clusters.labels, selected, frame.T_map_cam, cfg.floor_band_m or 0.0, use_floor
+        )
+        if use_floor and len(xy) < cfg.min_selected_cluster_points:
+            counters["cluster_on_floor"] += 1
+            return Support(modality, len(cand_cam), n_clu, None, None)
+        region = _region(det, modality, xy, anchor, frame, cfg, counters)
+        return Support(modality, len(cand_cam), n_clu, region, anchor)
     if clusters.selects_all:  # the same C-ordered points that gathering them would copy
         selected = np.ascontiguousarray(cand_cam)
     else:
@@ -133,7 +145,7 @@ def _support(
             if len(points) == 0:
                 return Support(modality, len(cand_cam), n_clu, None, None)
             xy = ground_xy(points)
-    if det.action is not Action.ADD and cfg.floor_band_m is not None:  # SPEC: EXTEND shapes
+    if use_floor:  # SPEC: EXTEND shapes
         # ``off_floor``: the kept (x, y), a C-ordered copy as a boolean index gives
         xy = xy.compress(points[:, 2] >= cfg.floor_band_m, axis=0)
         if len(xy) < cfg.min_selected_cluster_points:  # n_clu and q stay the cluster's

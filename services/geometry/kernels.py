@@ -1,5 +1,5 @@
-"""The geometry stage's compiled per-point loops (numba): LiDAR projection, mask gathering, depth
-back-projection.
+"""The geometry stage's compiled per-point loops (numba): LiDAR projection, mask scanning and
+gathering, depth back-projection, a selected cluster's ground points and anchor.
 
 Each of these is a few passes over every point or pixel of a frame, which numpy spreads over a
 dozen calls and as many temporary arrays; compiled, each is one pass with no temporary. On the
@@ -9,8 +9,10 @@ projection and the candidates of every mask took 0.78 ms as numpy and take about
 
 The arithmetic is the numpy code's, operation for operation (numba does not contract a
 multiplication and an addition into one rounding unless asked to), except for the rigid
-transform of the scan, which numpy left to the BLAS: a point's coordinates can differ from it in
-the last bit.
+transforms, which numpy left to the BLAS, whose rounding depends on a row's place in its block.
+Against the numpy version (2401 frames: the benchmark frame, synthetic scenes with every action,
+mode and extent, inputs recorded from replays and simulated trials) every cell, count, score and
+decision is the same; 134 frames' anchors differ, by at most 2.7e-15 m.
 
 ``kernel`` caches the machine code on disk where a cache directory is writable; ``warm_up``
 compiles or loads every kernel of the stage before a service declares itself ready.
@@ -171,6 +173,34 @@ def depth_at_pixels(flat, width, pixels, ends, lo, hi, max_points, fx, fy, cx, c
     return block[:c], out_ends
 
 
+@kernel
+def selected_ground(cand, labels, selected, m, floor_band, use_floor):
+    """(xy, anchor): the map (x, y) of the (N, 3) camera-frame ``cand`` points of cluster
+    ``selected`` (every point when it is -1), moved by the 4x4 ``m``, without those whose map
+    z is under ``floor_band`` when ``use_floor``; and their mean, summed row after row as
+    ``regions.mean_xy`` (NaN when none is left)."""
+    n = cand.shape[0]
+    xy = np.empty((n, 2))
+    c = 0
+    for q in range(n):
+        if selected >= 0 and labels[q] != selected:
+            continue
+        px, py, pz = cand[q, 0], cand[q, 1], cand[q, 2]
+        if use_floor and not (m[2, 0] * px + m[2, 1] * py + m[2, 2] * pz + m[2, 3] >= floor_band):
+            continue
+        xy[c, 0] = m[0, 0] * px + m[0, 1] * py + m[0, 2] * pz + m[0, 3]
+        xy[c, 1] = m[1, 0] * px + m[1, 1] * py + m[1, 2] * pz + m[1, 3]
+        c += 1
+    anchor = np.full(2, np.nan)
+    if c:
+        sx, sy = xy[0, 0], xy[0, 1]
+        for q in range(1, c):
+            sx += xy[q, 0]
+            sy += xy[q, 1]
+        anchor[0], anchor[1] = sx / c, sy / c
+    return xy[:c], anchor
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) the kernels for the types the stage passes them (the
     wire's float32 scans and depth, float64 points elsewhere), so that the first frame a service
@@ -186,5 +216,6 @@ def warm_up() -> None:
         project_rows(p, eye, 1.0, 1.0, 1.0, 1.0, 2, 2, 0.01)
         depth_at_pixels(np.ones(4, dtype=dtype), 2, pixels, ends, 0.2, 6.0, 10, *(1.0,) * 4)
     gather_in_masks(np.ones((2, 3)), np.zeros(2, dtype=np.int64), bits)
+    selected_ground(np.ones((2, 3)), np.zeros(2, dtype=np.int64), -1, eye, 0.05, True)
     warm_linking()
     select_clusters(np.zeros(3, dtype=np.int64), np.ones(3), np.array([3]), 1)

@@ -21,6 +21,7 @@ from navpatch.services.geometry.candidates import (
 )
 from navpatch.services.geometry.cluster import euclidean_clusters
 from navpatch.services.geometry.extrinsics import camera_matrices, sensor_in_camera
+from navpatch.services.geometry.kernels import selected_ground
 from navpatch.services.geometry.points import (
     depth_block,
     depth_candidates,
@@ -278,3 +279,28 @@ def test_projection_and_mask_gathering_are_the_plain_numpy(pts, masks):
     # camera-frame points projected again (no transform) land on the same pixels
     again = project_points(proj.points_cam, K)
     assert (again.rows.tolist(), again.cols.tolist()) == (proj.rows.tolist(), proj.cols.tolist())
+
+
+@SETTINGS
+@given(
+    arrays(np.float64, st.tuples(st.integers(1, 80), st.just(3)), elements=st.floats(-5, 5)),
+    st.integers(0, 3),
+    st.integers(-1, 3),
+    st.sampled_from([0.05, 0.3]),
+    st.booleans(),
+)
+def test_selected_ground_is_the_cluster_moved_and_filtered(cand, seed, selected, band, floor):
+    # plain numpy: the cluster's rows (every row for -1), moved into the map, the rows under the
+    # floor band dropped when asked, their (x, y) and the mean of those
+    labels = np.random.default_rng(seed).integers(0, 4, len(cand))
+    T = np.array([[0.6, -0.8, 0, 3.0], [0.8, 0.6, 0, -1.0], [0, 0, 1, 0.4], [0, 0, 0, 1.0]])
+    rows = cand if selected < 0 else cand[labels == selected]
+    moved = rows @ T[:3, :3].T + T[:3, 3]
+    if floor:
+        moved = moved[moved[:, 2] >= band]
+    xy, anchor = selected_ground(cand, labels, selected, T, band, floor)
+    np.testing.assert_allclose(xy, moved[:, :2], rtol=0, atol=1e-12)
+    if len(moved):
+        np.testing.assert_allclose(anchor, moved[:, :2].mean(axis=0), rtol=0, atol=1e-12)
+    else:
+        assert np.isnan(anchor).all()
