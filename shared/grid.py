@@ -208,12 +208,13 @@ class Region:
         """(N, 2) world coordinates of the cell centres."""
         return (self.cells.astype(np.float64) + 0.5) * self.resolution_m
 
-    @property
+    @cached_property
     def centroid(self) -> np.ndarray:
-        """Mean of the cell centres (NaN for an empty region)."""
-        if self.is_empty:
-            return np.array([np.nan, np.nan])
-        return self.centers.mean(axis=0)
+        """Mean of the cell centres (NaN for an empty region); read-only, computed once (a patch
+        is compared with each new observation of its instance)."""
+        c = np.array([np.nan, np.nan]) if self.is_empty else self.centers.mean(axis=0)
+        c.setflags(write=False)
+        return c
 
     def bbox(self) -> tuple[int, int, int, int]:
         """(i0, j0, width, height) of the smallest lattice box holding every cell."""
