@@ -4,7 +4,10 @@ A service sees three things: ``publisher(key, block_on_congestion=...)`` to put 
 ``subscribe(key, handler, capacity=..., latest_only=...)`` to receive them, and
 ``declare_token(key)`` to say it is alive. Each subscription owns an ``Inbox``: a bounded
 drop-oldest buffer that counts what it drops, drained by one task that awaits the handler item by
-item. An expensive consumer asks for ``latest_only`` (capacity 1) so that a slow frame never builds
+item (``InprocBus``, and anything else that runs ``Subscription.pump``), or, on a bus that hands
+samples in from other threads (``ZenohBus``), run straight from the loop callback that brings
+them in (``Subscription.run_ready``: the same order, one item at a time, no task hop per item).
+An expensive consumer asks for ``latest_only`` (capacity 1) so that a slow frame never builds
 a queue; an ``accept`` predicate filters payloads before they reach the inbox (a grounding worker
 keeps only its share of frames, so that another worker's frame never pushes its own out of a
 latest-only inbox).
@@ -56,6 +59,10 @@ class Inbox:
             await self._ready.wait()
         return self._items.popleft()
 
+    def pop(self):
+        """The oldest item, now (the inbox must not be empty)."""
+        return self._items.popleft()
+
     def __len__(self) -> int:
         return len(self._items)
 
@@ -70,6 +77,7 @@ class Subscription:
     accept: Callable[[str, bytes], bool] | None = None
     skipped: int = 0
     busy: bool = False
+    closed: bool = False
     task: asyncio.Task | None = field(default=None, repr=False)
 
     async def pump(self) -> None:
@@ -86,6 +94,31 @@ class Subscription:
                 log.exception("handler for %s failed", self.key)
             finally:
                 self.busy = False
+
+    def run_ready(self) -> None:
+        """Run the handler on what the inbox holds, now, in the loop (the delivery of a bus whose
+        samples arrive in a loop callback, instead of ``pump``): item by item while the handler
+        returns plainly; a coroutine it returns becomes the subscription's ``task``, and what
+        arrives meanwhile waits in the inbox (drop-oldest, as ever) until that is done."""
+        inbox = self.inbox
+        while inbox and not self.busy and not self.closed:
+            key, payload = inbox.pop()
+            try:
+                result = self.handler(key, payload)
+            except Exception:  # a handler bug must not kill the subscription
+                log.exception("handler for %s failed", self.key)
+                continue
+            if asyncio.iscoroutine(result):
+                self.busy = True
+                self.task = asyncio.get_running_loop().create_task(result)
+                self.task.add_done_callback(self._settled)
+
+    def _settled(self, task: asyncio.Task) -> None:
+        self.busy = False
+        self.task = None
+        if not task.cancelled() and (exc := task.exception()) is not None:
+            log.error("handler for %s failed", self.key, exc_info=exc)
+        self.run_ready()
 
     def offer(self, item: tuple[str, bytes]) -> None:
         """Push ``item`` into the inbox unless ``accept`` turns it down (counted as skipped)."""
@@ -115,6 +148,8 @@ class Bus(ABC):
     """
 
     realtime = False
+    pumped = True
+    """Whether each subscription gets a ``pump`` task; otherwise the bus calls ``run_ready``."""
 
     def __init__(self) -> None:
         self.subscriptions: list[Subscription] = []
@@ -135,7 +170,8 @@ class Bus(ABC):
     ) -> Subscription:
         """Deliver payloads on ``key`` (a key expression) to ``handler`` in arrival order."""
         sub = Subscription(key, Inbox(1 if latest_only else capacity), handler, accept)
-        sub.task = asyncio.get_running_loop().create_task(sub.pump(), name=f"sub:{key}")
+        if self.pumped:
+            sub.task = asyncio.get_running_loop().create_task(sub.pump(), name=f"sub:{key}")
         self.subscriptions.append(sub)
         self._attach(sub)
         return sub
@@ -153,13 +189,15 @@ class Bus(ABC):
         already declared first, then each appearance and disappearance."""
 
     async def close(self) -> None:
+        tasks = []
         for sub in self.subscriptions:
+            sub.closed = True
             if sub.task is not None:
                 sub.task.cancel()
-        for sub in self.subscriptions:
-            if sub.task is not None:
-                with contextlib.suppress(asyncio.CancelledError):
-                    await sub.task
+                tasks.append(sub.task)
+        for task in tasks:  # a handler's own task fails only after its failure was logged
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await task
         self.subscriptions.clear()
 
     @property

@@ -13,12 +13,13 @@ not a map, another schema, another version, a field that fails its schema -- rai
 from __future__ import annotations
 
 import math
+import threading
 from enum import Enum
 from typing import Any, TypeVar
 
 import msgpack
 import numpy as np
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 from .schemas import ALLOWED_DTYPES, Message
 
@@ -52,6 +53,89 @@ def _default(obj: Any) -> Any:
     raise TypeError(f"cannot encode {type(obj).__name__}")
 
 
+# Packing a model's own ``__dict__`` gives the bytes of ``model_dump`` (python mode passes every
+# value through as it is, in field order) for a model whose serialization pydantic does not
+# alter: no serializer, computed field, exclusion, alias, extra or root anywhere in its schema;
+# the dict holding its fields exactly, in order (a model_construct may lack one); and, nested, not
+# of a subclass of a model declared as a field type (pydantic dumps such a value as the declared
+# model). Any other model in a message sends the whole message through ``model_dump``.
+
+_SLOW = ()
+"""The fields of a message ``encode`` must dump with pydantic (none: every model has one)."""
+_TOP: dict[type, tuple[str, ...]] = {}
+"""Message class -> its field names, or ``_SLOW``; learned at its first ``encode``."""
+_NESTED: dict[type, tuple[str, ...]] = {}
+"""Model class -> field names, for the models that may be packed as ``__dict__`` when nested."""
+_DECLARED: set[type] = set()
+"""Every model class that a learned message declares as (part of) a field's type."""
+_LEARNING = threading.Lock()
+_PASSED = {"model", "model-fields", "model-field", "definitions", "definition-ref", "any", "none",
+           "bool", "int", "float", "str", "bytes", "literal", "enum", "is-instance", "nullable",
+           "default", "list", "tuple", "dict", "union", "tagged-union", "chain", "lax-or-strict",
+           "json-or-python", "function-before", "function-after", "function-wrap",
+           "function-plain", "no-info", "with-info"}  # fmt: skip
+"""Core schema types (and validator function kinds) whose values python-mode ``model_dump`` passes
+on as they are (a dataclass, for one, it turns into a dict)."""
+_ALTERS = {"serialization", "serialization_exclude", "serialization_exclude_if",
+           "serialization_alias", "computed_fields", "root_model"}  # fmt: skip
+
+
+def _schema_models(schema: Any, found: set[type]) -> bool:
+    """Collect the model classes in a core schema; False if anything in it alters a dump."""
+    if isinstance(schema, dict):
+        kind = schema.get("type")
+        if kind == "model":
+            found.add(schema["cls"])
+        if kind is not None and kind not in _PASSED:
+            return False
+        if schema.get("extra_behavior") == "allow" or any(
+            schema.get(k) for k in _ALTERS.intersection(schema)
+        ):
+            return False
+        return all(_schema_models(v, found) for v in schema.values())
+    if isinstance(schema, list | tuple):
+        return all(_schema_models(v, found) for v in schema)
+    return True
+
+
+def _plain(cls: type, models: set[type]) -> bool:
+    try:
+        return _schema_models(cls.__pydantic_core_schema__, models) and bool(cls.model_fields)
+    except Exception:  # a model pydantic has not finished building: dump it
+        return False
+
+
+def _learn(cls: type) -> tuple[str, ...]:
+    """Decide, once per message class, whether ``encode`` may pack it as its fields."""
+    global _NESTED
+    with _LEARNING:
+        models: set[type] = set()
+        fields = tuple(cls.model_fields) if _plain(cls, models) else _SLOW
+        _DECLARED.update(models - {cls})
+        _NESTED = {  # replaced whole: another thread may be reading the one before
+            m: tuple(m.model_fields)
+            for m in _DECLARED
+            if _plain(m, set()) and not any(b in _DECLARED for b in m.__mro__[1:])
+        }
+        _TOP[cls] = fields
+        return fields
+
+
+class _NotDirect(Exception):
+    """A model inside a message that ``_direct`` cannot pack as its field dict."""
+
+
+def _direct(obj: Any) -> Any:
+    """``_default``, and a nested model as its own ``__dict__`` where that gives the bytes of
+    ``model_dump``; otherwise ``_NotDirect``."""
+    fields = _NESTED.get(type(obj))
+    if fields is not None and tuple(obj.__dict__) == fields:
+        return obj.__dict__
+    if isinstance(obj, BaseModel):
+        raise _NotDirect
+    return _default(obj)
+
+
 _DTYPES = {d: np.dtype(d) for d in ALLOWED_DTYPES}
 """The allowed dtypes, built once: ``np.dtype(str)`` per array was a measurable part of decode."""
 
@@ -81,12 +165,19 @@ def _object_hook(obj: dict) -> Any:
 
 def encode(msg: Message) -> bytes:
     """Serialize a message with its schema name and version."""
-    # pydantic's own serializer walks the model (5x faster than a Python recursion); arrays pass
-    # through it untouched in python mode and reach ``_default`` as raw buffers
-    body = msg.model_dump()
-    return msgpack.packb(
-        {"schema": msg.SCHEMA, "v": msg.VERSION, "body": body}, default=_default, use_bin_type=True
-    )
+    fields = _TOP.get(type(msg))
+    if fields is None:
+        fields = _learn(type(msg))
+    if fields and tuple(msg.__dict__) == fields:
+        envelope = {"schema": msg.SCHEMA, "v": msg.VERSION, "body": msg.__dict__}
+        try:
+            return msgpack.packb(envelope, default=_direct, use_bin_type=True)
+        except _NotDirect:
+            pass
+    # pydantic's own serializer walks the model; arrays pass through it untouched in python mode
+    # and reach ``_default`` as raw buffers
+    envelope = {"schema": msg.SCHEMA, "v": msg.VERSION, "body": msg.model_dump()}
+    return msgpack.packb(envelope, default=_default, use_bin_type=True)
 
 
 def decode(payload: bytes | bytearray | memoryview, expected: type[M]) -> M:

@@ -1,7 +1,10 @@
 """The bus over Eclipse Zenoh (zenoh-python has no asyncio API; this module is the adapter).
 
 * Subscriber callbacks run on Zenoh's threads; each hands its payload into the event loop with
-  ``loop.call_soon_threadsafe`` and the subscription's drop-oldest ``Inbox`` takes it there.
+  ``loop.call_soon_threadsafe``, where the subscription's drop-oldest ``Inbox`` takes it and the
+  handler runs (``Subscription.run_ready``) in the same loop callback. Payloads that arrive
+  while a hand-over is already on its way ride along with it: one wake-up of the loop for a
+  burst, and a latest-only inbox still keeps only the newest of it.
 * Publishers use BLOCK congestion control when ``block_on_congestion`` (maps, patch events: must
   arrive) and DROP otherwise (high-rate sensor streams, where the newest sample is what matters).
 * The session is always closed (``close``), or the process hangs at exit.
@@ -18,6 +21,7 @@ import contextlib
 import json
 import logging
 import os
+from collections import deque
 from pathlib import Path
 
 import zenoh
@@ -105,6 +109,7 @@ class ZenohBus(Bus):
     """A bus on one Zenoh session, bound to the running event loop."""
 
     realtime = True
+    pumped = False
 
     def __init__(self, settings: ZenohSettings | None = None, session: zenoh.Session | None = None):
         super().__init__()
@@ -129,14 +134,28 @@ class ZenohBus(Bus):
         return found
 
     def _attach(self, sub: Subscription) -> None:
-        loop, push = self._loop, sub.offer
+        loop, offer, run_ready = self._loop, sub.offer, sub.run_ready
+        arrived: deque[tuple[str, bytes]] = deque()  # appended on Zenoh's threads
+        verbatim = sub.key if "*" not in sub.key else None  # the only key it can receive
+        handing_over = False
+
+        def hand_over() -> None:  # in the loop
+            nonlocal handing_over
+            handing_over = False  # first: a payload arriving from now on calls again
+            while arrived:
+                offer(arrived.popleft())
+            run_ready()
 
         def on_sample(sample: zenoh.Sample) -> None:
-            item = (str(sample.key_expr), sample.payload.to_bytes())
-            try:  # noqa: SIM105 - hot path, cheaper than contextlib.suppress
-                loop.call_soon_threadsafe(push, item)
-            except RuntimeError:  # loop already closed during shutdown
-                pass
+            nonlocal handing_over
+            arrived.append((verbatim or str(sample.key_expr), sample.payload.to_bytes()))
+            if not handing_over:
+                handing_over = True
+                try:
+                    loop.call_soon_threadsafe(hand_over)
+                except RuntimeError:  # loop already closed during shutdown
+                    arrived.clear()
+                    handing_over = False
 
         self._entities.append(self.session.declare_subscriber(sub.key, on_sample))
 
