@@ -15,6 +15,9 @@ at a time, the two receivers interleaved sample by sample so that the machine's 
 both alike. The sample is one-way: the send time travels in the payload (the first 8 bytes bare,
 the message's ``stamp`` on the bus) and the receiver subtracts it from its own ``perf_counter``
 (CLOCK_MONOTONIC, one clock for every process on Linux), then acks with the difference.
+Every process of the run, the bare receiver included, applies the allocator policy of a service
+process (``shared.memory.retain_freed_memory``, as ``runtime.main`` does), so that a 240 kB
+payload's buffers are reused heap rather than fresh pages on either side.
 Payloads: a ``LidarScan`` of 160 points (about 2 kB) and of 20,000 points (240 kB, the latency
 benchmark's scan); the bare payload has exactly the encoded message's length. Samples are a few
 milliseconds apart (``gap_s``, jittered), so each one finds its receiver idle, as a stage's input
@@ -47,6 +50,7 @@ from navpatch.lifecycle import bind_to_launcher, launcher_env
 from navpatch.runtime import install_uvloop
 from navpatch.shared.codec import encode
 from navpatch.shared.keys import Keys
+from navpatch.shared.memory import retain_freed_memory
 from navpatch.shared.messages import LidarScan
 from navpatch.shared.schemas import Transform
 from navpatch.shared.service import Service
@@ -178,6 +182,7 @@ def _spawn(role: str, endpoint: str, prefix: str) -> subprocess.Popen:
 
 
 async def _hop(samples: int, warmup: int, gap_s: float) -> dict[str, Any]:
+    allocator_policy = retain_freed_memory()  # the sender's side, as in a service process
     load_before = os.getloadavg()
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     prefix = f"navpatch/bench/hop/{os.getpid()}"
@@ -251,13 +256,15 @@ async def _hop(samples: int, warmup: int, gap_s: float) -> dict[str, Any]:
     result["bytes"] = sizes
     result["lost"] = lost
     result["loadavg_1min"] = {"before": load_before[0], "after": os.getloadavg()[0]}
+    result["allocator_policy"] = allocator_policy
     return result
 
 
 def hop_bench(samples: int = 300, warmup: int = 30, gap_s: float = 0.004) -> dict[str, Any]:
     """``hop_ms``: ``{bare,bus}.{2kB,240kB}.{median,p99,n}`` in ms, ``bus_over_bare`` (ratio of
-    medians), the payloads' ``bytes``, the samples ``lost`` (no ack within 5 s) and the machine's
-    1-minute load average before and after (the figures are only as quiet as the machine)."""
+    medians), the payloads' ``bytes``, the samples ``lost`` (no ack within 5 s), the machine's
+    1-minute load average before and after (the figures are only as quiet as the machine) and
+    whether the allocator policy took (``allocator_policy``)."""
     return asyncio.run(_hop(samples, warmup, gap_s))
 
 
@@ -270,6 +277,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--samples", type=int, default=300, help="samples per role and size")
     parser.add_argument("--out", type=Path)
     args = parser.parse_args(argv)
+    if args.role is not None:
+        retain_freed_memory()
     if args.role == "bare":
         bind_to_launcher()
         _bare_receiver(args.endpoint, args.prefix)

@@ -69,6 +69,8 @@ _NESTED: dict[type, tuple[str, ...]] = {}
 _DECLARED: set[type] = set()
 """Every model class that a learned message declares as (part of) a field's type."""
 _LEARNING = threading.Lock()
+_local = threading.local()
+"""Each thread's own msgpack packer for ``_direct``, kept: a new one allocates 256 kB."""
 _PASSED = {"model", "model-fields", "model-field", "definitions", "definition-ref", "any", "none",
            "bool", "int", "float", "str", "bytes", "literal", "enum", "is-instance", "nullable",
            "default", "list", "tuple", "dict", "union", "tagged-union", "chain", "lax-or-strict",
@@ -146,7 +148,9 @@ def _object_hook(obj: dict) -> Any:
     msgpack calls this for every map of a payload, so the common case (not an array) returns at
     the first lookup, and an array's checks use plain Python (``math.prod`` over the shape is
     exact, where numpy's reduction cost several microseconds per array and could overflow)."""
-    dtype = obj.get("__nd__")
+    if "__nd__" not in obj:  # ``in``: cheaper than a method call
+        return obj
+    dtype = obj["__nd__"]
     if dtype is None:
         return obj
     dt = _DTYPES.get(dtype)
@@ -154,8 +158,11 @@ def _object_hook(obj: dict) -> Any:
         raise MessageError("bad_array", f"dtype {dtype!r} not allowed")
     shape = obj.get("shape")
     data = obj.get("data")
-    if not isinstance(shape, list) or not all(isinstance(s, int) and s >= 0 for s in shape):
+    if not isinstance(shape, list):
         raise MessageError("bad_array", "shape must be a list of non-negative ints")
+    for s in shape:  # a loop, not all() over a generator: this runs for every array received
+        if not isinstance(s, int) or s < 0:
+            raise MessageError("bad_array", "shape must be a list of non-negative ints")
     if not isinstance(data, bytes | bytearray):
         raise MessageError("bad_array", "array data must be binary")
     if math.prod(shape) * dt.itemsize != len(data):
@@ -171,7 +178,11 @@ def encode(msg: Message) -> bytes:
     if fields and tuple(msg.__dict__) == fields:
         envelope = {"schema": msg.SCHEMA, "v": msg.VERSION, "body": msg.__dict__}
         try:
-            return msgpack.packb(envelope, default=_direct, use_bin_type=True)
+            packer = _local.packer
+        except AttributeError:  # this thread's first message
+            packer = _local.packer = msgpack.Packer(default=_direct, use_bin_type=True)
+        try:
+            return packer.pack(envelope)  # resets itself, also when it raises
         except _NotDirect:
             pass
     # pydantic's own serializer walks the model; arrays pass through it untouched in python mode
@@ -190,7 +201,7 @@ def decode(payload: bytes | bytearray | memoryview, expected: type[M]) -> M:
         raise
     except Exception as exc:  # msgpack raises several unrelated types on garbage
         raise MessageError("not_msgpack", type(exc).__name__) from None
-    if not isinstance(raw, dict) or not {"schema", "v", "body"} <= raw.keys():
+    if not (isinstance(raw, dict) and "schema" in raw and "v" in raw and "body" in raw):
         raise MessageError("no_envelope", "payload is not a navpatch message envelope")
     if raw["schema"] != expected.SCHEMA:
         raise MessageError("wrong_schema", f"got {raw['schema']!r}, expected {expected.SCHEMA!r}")

@@ -136,21 +136,24 @@ class Model(BaseModel):
     model_config = ConfigDict(arbitrary_types_allowed=True, extra="forbid", frozen=False)
 
 
+def _stamp(v) -> float:
+    """A finite, non-negative stamp: one validator call per message, not two."""
+    v = _finite(v)
+    if v < 0:
+        raise ValueError("stamp must be >= 0")
+    return v
+
+
 class Message(Model):
     """A top-level bus message: schema name and version, sensor-time stamp, frame id."""
 
     SCHEMA: ClassVar[str] = "navpatch.message"
     VERSION: ClassVar[int] = SCHEMA_VERSION
 
-    stamp: FiniteFloat = Field(description="sensor time of the data, seconds")
+    stamp: Annotated[float, BeforeValidator(_stamp)] = Field(
+        description="sensor time of the data, seconds"
+    )
     frame_id: str = Field(min_length=1)
-
-    @field_validator("stamp")
-    @classmethod
-    def _stamp_non_negative(cls, v: float) -> float:
-        if v < 0:
-            raise ValueError("stamp must be >= 0")
-        return v
 
 
 class Intrinsics(Model):
@@ -176,12 +179,13 @@ class Transform(Model):
     @field_validator("rotation")
     @classmethod
     def _unit_quaternion(cls, q: tuple[float, float, float, float]):
-        n = math.sqrt(sum(c * c for c in q))
+        x, y, z, w = q  # spelled out: this runs for every pose and extrinsic received
+        n = math.sqrt(sum((x * x, y * y, z * z, w * w)))
         if not 0.9 < n < 1.1:
             raise ValueError(f"rotation must be a unit quaternion, norm is {n:.3f}")
         if abs(n - 1.0) < 1e-9:  # already unit: keep the exact value (decode == encode)
-            return tuple(q)
-        return tuple(c / n for c in q)
+            return q
+        return (x / n, y / n, z / n, w / n)
 
     def matrix(self) -> np.ndarray:
         """4x4 homogeneous matrix."""
