@@ -79,12 +79,13 @@ def _check_integer_range(arr: np.ndarray, want: np.dtype) -> None:
 def ndarray(dtype: str, ndim: int | None = None, last: int | None = None, finite: bool = False):
     """Annotated numpy field: coerce to ``dtype``; check ``ndim``, the last axis, finiteness."""
     want = np.dtype(dtype)
+    finite = finite and want.kind == "f"
 
     def check(value: Any) -> np.ndarray:
         arr = value if isinstance(value, np.ndarray) else np.asarray(value)
-        if arr.dtype == object:
-            raise ValueError("object arrays are not allowed")
-        if arr.dtype != want:
+        if arr.dtype != want:  # a decoded array mostly has its dtype already: one comparison
+            if arr.dtype == object:
+                raise ValueError("object arrays are not allowed")
             if arr.dtype.kind not in "biuf":
                 raise ValueError(f"expected a numeric array of {want}, got {arr.dtype}")
             if want.kind in "iu" and arr.size:
@@ -95,7 +96,7 @@ def ndarray(dtype: str, ndim: int | None = None, last: int | None = None, finite
             raise ValueError(f"expected a {ndim}-D array, got shape {arr.shape}")
         if last is not None and (arr.ndim == 0 or arr.shape[-1] != last):
             raise ValueError(f"expected last axis of length {last}, got shape {arr.shape}")
-        if finite and want.kind == "f" and not np.isfinite(arr).all():
+        if finite and not np.isfinite(arr).all():
             raise ValueError("array holds NaN or infinite values")
         return arr
 
