@@ -382,6 +382,15 @@ class PatchSet(Message):
 # fusion and bridge -----------------------------------------------------------------------------
 
 
+def _map_bounded(grid: GridSpec) -> None:
+    """A grid on the wire lies within ``MAP_LIMIT_M``: its origin, and its resolution (a ROS
+    ``MapMetaData`` holds it as float32, which 1e300 m would overflow in the bridge)."""
+    if grid.resolution_m > MAP_LIMIT_M:
+        raise ValueError(f"grid resolution must be at most {MAP_LIMIT_M:g} m")
+    if max(abs(grid.origin_x_m), abs(grid.origin_y_m)) > MAP_LIMIT_M:
+        raise ValueError(f"grid origin must be within {MAP_LIMIT_M:g} m of the map origin")
+
+
 class Costmap(Message):
     """The corrected costmap in Nav2 cost values (0 free .. 253 inscribed, 254 lethal, 255)."""
 
@@ -393,6 +402,7 @@ class Costmap(Message):
 
     @model_validator(mode="after")
     def _shape(self):
+        _map_bounded(self.grid)
         if self.data.shape != self.grid.shape:
             raise ValueError(
                 f"costmap data {self.data.shape} does not match grid {self.grid.shape}"
@@ -407,6 +417,11 @@ class OccupancyGrid(Message):
     seq: int = Field(ge=0)
     grid: GridSpec
     data: ndarray("i1", ndim=2)
+
+    @model_validator(mode="after")
+    def _bounded(self):
+        _map_bounded(self.grid)
+        return self
 
 
 class Heartbeat(Message):

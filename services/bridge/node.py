@@ -24,7 +24,7 @@ import numpy as np
 from navpatch.services.bridge.ros import grids
 from navpatch.services.bridge.ros.ingest import ROLES, IngestCore, IngestError, input_routes
 from navpatch.services.bridge.ros.rmw import MAP_QOS
-from navpatch.services.bridge.ros.types import serialize
+from navpatch.services.bridge.ros.types import ROS_TIME_LIMIT_S, serialize
 from navpatch.shared.bus import Bus
 from navpatch.shared.keys import Keys
 from navpatch.shared.messages import (
@@ -36,7 +36,7 @@ from navpatch.shared.messages import (
     Pose,
     RgbImage,
 )
-from navpatch.shared.service import Service
+from navpatch.shared.service import Rejected, Service
 from navpatch.shared.topics import T
 
 from .config import BridgeConfig
@@ -103,7 +103,14 @@ class BridgeNode(Service):
 
     # out -------------------------------------------------------------------------------------
 
+    def _ros_stamp(self, stream: str, stamp: float) -> None:
+        """Refuse a stamp that a ROS ``builtin_interfaces/Time`` cannot hold (its ``sec`` is an
+        int32: 2**31 s, January 2038 as a Unix time) when messages go to ROS."""
+        if self.config.ros.enabled and stamp >= ROS_TIME_LIMIT_S:
+            raise Rejected("stamp_beyond_ros_time", f"{stream}: {stamp:g} s")
+
     def on_costmap(self, costmap: Costmap) -> None:
+        self._ros_stamp("costmap", costmap.stamp)
         self.check_order("costmap", costmap.stamp)
         self.last_stamp = costmap.stamp
         occupancy = cost_to_occupancy(costmap.data)
@@ -129,6 +136,7 @@ class BridgeNode(Service):
         self._publish_mask(costmap.stamp)
 
     def on_patch_set(self, patches: PatchSet) -> None:
+        self._ros_stamp("patch_set", patches.stamp)
         self.check_order("patch_set", patches.stamp)
         self.patches = patches
         self._publish_mask(patches.stamp)

@@ -165,3 +165,22 @@ def test_ingest_through_the_node_counts_bad_payloads_and_keeps_going(synthetic):
     assert np.allclose(depth.depth_m, f.depth.depth_m, atol=5e-4)  # millimetres
     rgb = decode(out[K.rgb][0], RgbImage)
     assert rgb.seq == 0 and np.array_equal(rgb.image, f.rgb.image)
+
+
+def test_stamps_past_ros_time_are_refused_and_counted():
+    # builtin_interfaces/Time.sec is an int32: a costmap stamped 2**31 s (valid on the bus:
+    # finite, >= 0) cannot go to ROS; it is rejected with its reason, the next one still flows
+    cfg = BridgeConfig(ros=RosConfig(keepout=False))
+    grid_key = topic_key(0, "/navpatch/costmap", GRID_T)
+
+    async def go():
+        async with Harness(cfg) as h:
+            await h.put(K.costmap, encode(costmap(0, 2.0**31)))
+            await h.put(K.costmap, encode(costmap(1, 2.0**31 - 1.0)))
+            c = h.node.counters
+            assert c["rejected"] == 1 and c["errors"] == 0
+            assert c["rejected.stamp_beyond_ros_time"] == 1
+            (sent,) = h.out[grid_key]
+            assert deserialize(sent, GRID_T).header.stamp.sec == 2**31 - 1
+
+    asyncio.run(go())

@@ -7,7 +7,7 @@ import pytest
 from navpatch.shared.codec import MessageError, decode, encode
 from navpatch.shared.grid import GridSpec
 from navpatch.shared.keys import Keys
-from navpatch.shared.messages import Costmap, LidarScan, Mask, Pose
+from navpatch.shared.messages import Costmap, LidarScan, Mask, OccupancyGrid, Pose
 from navpatch.shared.schemas import Transform
 
 
@@ -75,6 +75,32 @@ def test_costmap_shape_must_match_grid():
     raw["body"]["grid"]["width"] = 5
     with pytest.raises(MessageError, match="does not match"):
         decode(msgpack.packb(raw), Costmap)
+
+
+@pytest.mark.parametrize(
+    "field, value, accepted",
+    [
+        ("resolution_m", 1e300, False),  # overflowed the bridge's float32 MapMetaData.resolution
+        ("resolution_m", 2e6, False),
+        ("resolution_m", 1e6, True),
+        ("origin_x_m", -1e6, True),
+        ("origin_x_m", -1.0000001e6, False),
+        ("origin_y_m", 3e38, False),
+    ],
+)
+def test_grids_on_the_wire_lie_within_the_map_limit(field, value, accepted):
+    # MAP_LIMIT_M = 1e6 m (shared.schemas): a costmap or occupancy grid beyond it is corrupt
+    grid = GridSpec("map", 0.05, 0.0, 0.0, 4, 3)
+    ok = Costmap(stamp=0, frame_id="map", seq=0, grid=grid, data=np.zeros((3, 4), np.uint8))
+    occ = OccupancyGrid(stamp=0, frame_id="map", seq=0, grid=grid, data=np.zeros((3, 4), np.int8))
+    for msg in (ok, occ):
+        raw = msgpack.unpackb(encode(msg))
+        raw["body"]["grid"][field] = value
+        if accepted:
+            assert getattr(decode(msgpack.packb(raw), type(msg)).grid, field) == value
+        else:
+            with pytest.raises(MessageError, match="grid"):
+                decode(msgpack.packb(raw), type(msg))
 
 
 def test_mask_packs_bits():

@@ -150,8 +150,13 @@ def build(typename: str, **fields: Any) -> Any:
     return store.types[typename](**values)
 
 
+ROS_TIME_LIMIT_S = 2**31
+"""s; ``builtin_interfaces/Time.sec`` is an int32: stamps from here on cannot be sent to ROS."""
+
+
 def to_time(stamp_s: float) -> Any:
-    """``builtin_interfaces/Time`` of a stamp in seconds (nanoseconds rounded)."""
+    """``builtin_interfaces/Time`` of a stamp in seconds (nanoseconds rounded); below
+    ``ROS_TIME_LIMIT_S`` (the bridge refuses later stamps before building a message)."""
     ns = round(stamp_s * 1e9)
     return build("builtin_interfaces/msg/Time", sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
