@@ -13,7 +13,7 @@ from enum import StrEnum
 from typing import Annotated, Any, ClassVar
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import AllowInfNan, BaseModel, ConfigDict, Field, Strict, field_validator
 from pydantic.functional_validators import BeforeValidator
 
 SCHEMA_VERSION = 1
@@ -103,31 +103,16 @@ def ndarray(dtype: str, ndim: int | None = None, last: int | None = None, finite
     return Annotated[np.ndarray, BeforeValidator(check)]
 
 
-def _finite(v) -> float:
-    try:
-        v = float(v)
-    except (TypeError, ValueError, OverflowError):  # a list, None, bytes...: a validation error
-        raise ValueError(f"must be a number, got {type(v).__name__}") from None
-    if not math.isfinite(v):
-        raise ValueError("must be finite")
-    return v
-
-
-FiniteFloat = Annotated[float, BeforeValidator(_finite)]
+FiniteFloat = Annotated[float, Strict(), AllowInfNan(False)]
+"""A finite number: a float or an int (numpy's included), never a string or a bool, neither NaN
+nor infinite. Checked in pydantic's compiled core, not by a Python validator: a pose or an
+extrinsic holds seven of them and every stage receives them at sensor rates (issue 15's hop)."""
 
 MAP_LIMIT_M = 1.0e6
 """m; no robot map is this large. A translation beyond it is refused as corrupt: the cell
 lattices and ray windows downstream would overflow their integer indices on such coordinates."""
 
-
-def _coordinate(v) -> float:
-    v = _finite(v)
-    if abs(v) > MAP_LIMIT_M:
-        raise ValueError(f"must be within {MAP_LIMIT_M:g} m of the origin, got {v:g}")
-    return v
-
-
-Coordinate = Annotated[float, BeforeValidator(_coordinate)]
+Coordinate = Annotated[FiniteFloat, Field(ge=-MAP_LIMIT_M, le=MAP_LIMIT_M)]
 """A finite position in metres, within ``MAP_LIMIT_M`` of its frame's origin."""
 
 
@@ -137,23 +122,13 @@ class Model(BaseModel):
     model_config = ConfigDict(arbitrary_types_allowed=True, extra="forbid", frozen=False)
 
 
-def _stamp(v) -> float:
-    """A finite, non-negative stamp: one validator call per message, not two."""
-    v = _finite(v)
-    if v < 0:
-        raise ValueError("stamp must be >= 0")
-    return v
-
-
 class Message(Model):
     """A top-level bus message: schema name and version, sensor-time stamp, frame id."""
 
     SCHEMA: ClassVar[str] = "navpatch.message"
     VERSION: ClassVar[int] = SCHEMA_VERSION
 
-    stamp: Annotated[float, BeforeValidator(_stamp)] = Field(
-        description="sensor time of the data, seconds"
-    )
+    stamp: FiniteFloat = Field(ge=0, description="sensor time of the data, seconds")
     frame_id: str = Field(min_length=1)
 
 

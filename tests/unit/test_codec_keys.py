@@ -123,7 +123,7 @@ def test_a_translation_beyond_the_map_limit_is_refused():
     pose = Pose(stamp=1.0, frame_id="map", pose=Transform(translation=(1.0e6, -1.0e6, 0.0)))
     raw = msgpack.unpackb(encode(pose))
     raw["body"]["pose"]["translation"][1] = 1e300
-    with pytest.raises(MessageError, match="within 1e\\+06 m"):
+    with pytest.raises(MessageError, match="less than or equal to 1000000"):
         decode(msgpack.packb(raw), Pose)
 
 
