@@ -1,7 +1,5 @@
 """The geometry stage's pure core: detections + LiDAR + depth + pose -> observations in the map.
 
-Over 300 lines because ``observe`` keeps SPEC's order in one place; its steps are modules.
-
 ``observe`` does the work of one synchronised frame, in SPEC's order: per detection, mask ->
 candidates per modality; then the clusters of every candidate set of the frame in one pass
 (camera frame, distances to the camera; one pass because the voxel search costs mostly its fixed
@@ -27,7 +25,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from navpatch.shared.grid import Region
 from navpatch.shared.messages import (
     DepthImage,
     Detection,
@@ -37,123 +34,18 @@ from navpatch.shared.messages import (
     ObservationSet,
     Pose,
 )
-from navpatch.shared.schemas import MAP_LIMIT_M, Action, Modality, Transform
+from navpatch.shared.schemas import MAP_LIMIT_M, Modality, Transform
 from navpatch.shared.view import view_change, view_of
 
-from .candidates import POINT_RANGE_LIMIT_M, FrameMasks, frame_candidates
+from .candidates import FrameMasks, frame_candidates
 from .cluster import Clusters, euclidean_clusters_many
 from .config import GeometryConfig
 from .extrinsics import camera_matrices, sensor_in_camera
-from .kernels import selected_ground
-from .observations import Support, instance_message
-from .points import ProjectedPoints, project_lidar
+from .observations import instance_message
+from .points import project_lidar
 from .quality import admit, modality_quality
-from .regions import add_region, extend_region, ground_xy, mean_xy, remove_region
+from .support import MAP_MARGIN_M, Frame, support
 from .sync import FrameSync, SyncedFrame
-
-# Ground points farther than MAP_LIMIT_M from the map origin are dropped (counted as
-# ``points_beyond_map_limit``): the cell lattice's integer keys would overflow on them. Poses are
-# bounded by the schema, but far depth or LiDAR returns along a steep ray can still land there.
-# Candidates lie within POINT_RANGE_LIMIT_M of the camera on every axis, so their map (x, y) lie
-# within sqrt(3) times that of the camera's position: with the camera farther than
-# _MAP_MARGIN_M inside the limit, no point can pass it and the test is skipped (``map_bounded``).
-_MAP_MARGIN_M = 10 * POINT_RANGE_LIMIT_M
-
-
-@dataclass(frozen=True)
-class _Frame:
-    """Per-frame quantities shared by every detection of the frame."""
-
-    T_map_cam: np.ndarray
-    robot_xy: np.ndarray
-    robot_yaw: float
-    lidar: ProjectedPoints | None
-    depth: DepthImage | None
-    T_cam_depth: np.ndarray | None
-    # depth aligned to the camera: T_cam_depth is exactly the identity, and applying it would
-    # give back the same numbers (x * 1 + y * 0 + z * 0 + 0, never -0.0 here), so it is skipped
-    depth_is_camera: bool = False
-    map_bounded: bool = False  # no candidate can reach MAP_LIMIT_M (see _MAP_MARGIN_M)
-
-
-def _region(
-    det: Detection,
-    modality: Modality,
-    xy: np.ndarray,
-    anchor: np.ndarray,
-    frame: _Frame,
-    cfg: GeometryConfig,
-    counters: Counter[str],
-) -> Region | None:
-    """The region of one modality's selected cluster for the detection's action; ``anchor``:
-    the mean of ``xy``."""
-    res = cfg.grid_resolution_m
-    if det.action is Action.ADD:
-        return add_region(xy, res)
-    if det.action is Action.REMOVE:  # LiDAR only: ``_support`` stops the depth modality earlier
-        return remove_region(xy, res, cfg.remove_closing_kernel_cells, cfg.remove_margin_m)
-    if det.mode is None or det.extent is None:
-        counters["extend_without_mode"] += 1
-        return None
-    e = cfg.extent_m(det.extent)
-    pct = cfg.r_obj_percentile
-    return extend_region(xy, frame.robot_xy, frame.robot_yaw, det.mode, e, res, pct, anchor)
-
-
-def _support(
-    det: Detection,
-    modality: Modality,
-    cand_cam: np.ndarray,
-    clusters: Clusters,
-    frame: _Frame,
-    cfg: GeometryConfig,
-    counters: Counter[str],
-) -> Support:
-    """One modality's selected cluster and its region (SPEC: clusters, region; REMOVE regions
-    come from LiDAR only). For EXTEND and REMOVE the cluster's floor-plane points are left out
-    of the region and anchor; fewer than ``min_selected_cluster_points`` left: no region
-    (``cluster_on_floor``)."""
-    n_clu = clusters.selected_size
-    no_region = det.action is Action.REMOVE and modality is not Modality.LIDAR  # SPEC
-    if n_clu < cfg.min_selected_cluster_points or no_region:
-        return Support(modality, len(cand_cam), n_clu, None, None)
-    use_floor = det.action is not Action.ADD and cfg.floor_band_m is not None
-    if frame.map_bounded:  # every step below in one compiled pass (``kernels``)
-        selected = -1 if clusters.selects_all else clusters.selected
-        xy, anchor = selected_ground(
-            cand_cam, clusters.labels, selected, frame.T_map_cam, cfg.floor_band_m or 0.0, use_floor
-        )
-        if use_floor and len(xy) < cfg.min_selected_cluster_points:
-            counters["cluster_on_floor"] += 1
-            return Support(modality, len(cand_cam), n_clu, None, None)
-        region = _region(det, modality, xy, anchor, frame, cfg, counters)
-        return Support(modality, len(cand_cam), n_clu, region, anchor)
-    if clusters.selects_all:  # the same C-ordered points that gathering them would copy
-        selected = np.ascontiguousarray(cand_cam)
-    else:
-        # ``compress``: the rows a boolean index takes, three times faster on (N, 3) points
-        selected = cand_cam.compress(clusters.labels == clusters.selected, axis=0)
-    # ``transform_points`` on (N, 3) float64 points, without its conversions
-    T = frame.T_map_cam
-    points = selected @ T[:3, :3].T + T[:3, 3]
-    xy = points[:, :2]  # ``ground_xy``
-    if not frame.map_bounded:
-        inside = (np.abs(xy) <= MAP_LIMIT_M).all(axis=1)  # also False for NaN
-        if not inside.all():
-            counters["points_beyond_map_limit"] += int(np.count_nonzero(~inside))
-            points = points[inside]
-            if len(points) == 0:
-                return Support(modality, len(cand_cam), n_clu, None, None)
-            xy = ground_xy(points)
-    if use_floor:  # SPEC: EXTEND shapes
-        # ``off_floor``: the kept (x, y), a C-ordered copy as a boolean index gives
-        xy = xy.compress(points[:, 2] >= cfg.floor_band_m, axis=0)
-        if len(xy) < cfg.min_selected_cluster_points:  # n_clu and q stay the cluster's
-            counters["cluster_on_floor"] += 1
-            return Support(modality, len(cand_cam), n_clu, None, None)
-    anchor = mean_xy(xy)
-    region = _region(det, modality, xy, anchor, frame, cfg, counters)
-    return Support(modality, len(cand_cam), n_clu, region, anchor)
 
 
 def _instance(
@@ -162,12 +54,12 @@ def _instance(
     n_int: int,
     n_tot: int,
     candidates: list[tuple[Modality, np.ndarray, Clusters]],
-    frame: _Frame,
+    frame: Frame,
     cfg: GeometryConfig,
     counters: Counter[str],
 ) -> InstanceObservation:
     """Everything geometry says about one detection, from its mask and clustered candidates."""
-    supports = [_support(det, m, c, k, frame, cfg, counters) for m, c, k in candidates]
+    supports = [support(det, m, c, k, frame, cfg, counters) for m, c, k in candidates]
     qualities = [
         modality_quality(n_int, n_tot, s.n_cand, s.n_clu, cfg.n_ref(s.modality)) for s in supports
     ]
@@ -211,7 +103,7 @@ def observe(
                 detections.camera_extrinsic, depth.extrinsic
             )
     T_map_cam = T_map_base @ T_base_cam
-    frame = _Frame(
+    frame = Frame(
         T_map_cam=T_map_cam,
         robot_xy=robot_xy,
         robot_yaw=pose_map_base.yaw,
@@ -220,7 +112,7 @@ def observe(
         T_cam_depth=T_cam_depth,
         depth_is_camera=T_cam_depth is not None and depth_is_camera,
         map_bounded=max(abs(float(T_map_cam[0, 3])), abs(float(T_map_cam[1, 3])))
-        <= MAP_LIMIT_M - _MAP_MARGIN_M,
+        <= MAP_LIMIT_M - MAP_MARGIN_M,
     )
     masks = FrameMasks.of(
         [d.mask.bits for d in detections.detections],
