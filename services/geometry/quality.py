@@ -24,7 +24,9 @@ from navpatch.shared.grid import Region
 
 def border_counts(mask: np.ndarray, band_px: int) -> tuple[int, int]:
     """(N_int, N_tot) of a (H, W) mask; a pixel lies in the band when its column c < band or
-    c >= W - band, or its row r < band or r >= H - band."""
+    c >= W - band, or its row r < band or r >= H - band. The core counts both in its one scan of
+    a frame's packed masks (``candidates.FrameMasks``); this is the rule, which a property test
+    holds that scan to."""
     m = np.asarray(mask, dtype=bool)
     h, w = m.shape
     n_tot = int(np.count_nonzero(m))
