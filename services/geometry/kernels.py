@@ -201,6 +201,53 @@ def selected_ground(cand, labels, selected, m, floor_band, use_floor):
     return xy[:c], anchor
 
 
+@kernel
+def shape_keys(disc, c0, c1, u0, u1, half_along, half_across, radius, res, box, foot, eps):
+    """Ascending cell keys (``shared.grid.cell_keys``) of an EXTEND shape joined with the cells
+    of the (N, 2) ``foot`` points (none: N = 0), ``regions``' rule: a cell is in the shape when
+    its centre is, the disc's test ``dx*dx + dy*dy <= radius*radius + eps``, the rectangle's
+    ``|d . u| <= half_along + eps`` and ``|d . v| <= half_across + eps`` (v = u turned left);
+    ``box``: the shape's (i0, j0, i1, j1) cells. The same float operations as the numpy rasters,
+    on one raster covering shape and footprint, read out in key order (j's low word is unsigned:
+    within an i, j >= 0 first, then the negative j)."""
+    si0, sj0, si1, sj1 = box[0], box[1], box[2], box[3]
+    n = foot.shape[0]
+    fi = np.empty(n, dtype=np.int64)
+    fj = np.empty(n, dtype=np.int64)
+    i0, j0, i1, j1 = si0, sj0, si1, sj1
+    for q in range(n):
+        fi[q] = np.int64(math.floor(foot[q, 0] / res))
+        fj[q] = np.int64(math.floor(foot[q, 1] / res))
+        i0, i1 = min(i0, fi[q]), max(i1, fi[q])
+        j0, j1 = min(j0, fj[q]), max(j1, fj[q])
+    raster = np.zeros((i1 - i0 + 1, j1 - j0 + 1), dtype=np.bool_)
+    r2 = radius * radius + eps
+    for i in range(si0, si1 + 1):
+        dx = (np.float64(i) + 0.5) * res - c0
+        for j in range(sj0, sj1 + 1):
+            dy = (np.float64(j) + 0.5) * res - c1
+            if disc:
+                inside = dx * dx + dy * dy <= r2
+            else:
+                inside = (
+                    abs(dx * u0 + dy * u1) <= half_along + eps
+                    and abs(dx * -u1 + dy * u0) <= half_across + eps
+                )
+            if inside:
+                raster[i - i0, j - j0] = True
+    for q in range(n):
+        raster[fi[q] - i0, fj[q] - j0] = True
+    keys = np.empty(raster.size, dtype=np.int64)
+    c = 0
+    for i in range(i0, i1 + 1):
+        for lo, hi in ((max(j0, 0), j1), (j0, min(j1, -1))):
+            for j in range(lo, hi + 1):
+                if raster[i - i0, j - j0]:
+                    keys[c] = (i << 32) | (j & 0xFFFFFFFF)
+                    c += 1
+    return keys[:c]
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) the kernels for the types the stage passes them (the
     wire's float32 scans and depth, float64 points elsewhere), so that the first frame a service
@@ -217,5 +264,8 @@ def warm_up() -> None:
         depth_at_pixels(np.ones(4, dtype=dtype), 2, pixels, ends, 0.2, 6.0, 10, *(1.0,) * 4)
     gather_in_masks(np.ones((2, 3)), np.zeros(2, dtype=np.int64), bits)
     selected_ground(np.ones((2, 3)), np.zeros(2, dtype=np.int64), -1, eye, 0.05, True)
+    box = np.zeros(4, dtype=np.int64)
+    for disc in (True, False):
+        shape_keys(disc, *(0.0,) * 7, 0.05, box, np.zeros((1, 2)), 1e-9)
     warm_linking()
     select_clusters(np.zeros(3, dtype=np.int64), np.ones(3), np.array([3]), 1)

@@ -37,6 +37,8 @@ import numpy as np
 from navpatch.shared.grid import Region, raster_keys, sorted_unique
 from navpatch.shared.schemas import ExtendMode
 
+from .kernels import shape_keys
+
 _EPS = 1e-9
 _LOW_WORD = np.int64(0xFFFFFFFF)  # a cell key's j half (``shared.grid.cell_keys``)
 
@@ -201,11 +203,7 @@ def _rectangle(
     """[i - i0, j - j0] raster of the cells whose centre lies in the rectangle centred at ``c``
     with axes u and u-perp."""
     v = np.array([-u[1], u[0]])
-    corners = np.array(
-        [c + sa * half_along_m * u + sv * half_across_m * v for sa in (-1, 1) for sv in (-1, 1)]
-    )
-    lo, hi = corners.min(axis=0).tolist(), corners.max(axis=0).tolist()
-    i0, j0, i1, j1 = _box(lo, hi, resolution_m)
+    i0, j0, i1, j1 = _box(*_rectangle_bounds(c, u, half_along_m, half_across_m), resolution_m)
     dx = (_centres(i0, i1, resolution_m) - c[0])[:, None]
     dy = (_centres(j0, j1, resolution_m) - c[1])[None, :]
     along = np.abs(dx * u[0] + dy * u[1])
@@ -213,20 +211,13 @@ def _rectangle(
     return (along <= half_along_m + _EPS) & (across <= half_across_m + _EPS), i0, j0
 
 
-def _region(shape: tuple[np.ndarray, int, int], cells: np.ndarray, resolution_m: float) -> Region:
-    """The cells of a ``[i - i0, j - j0]`` shape raster joined with (2, N) extra cells, built on
-    one raster covering both, so that the region needs no sort or merge."""
-    inside, si, sj = shape
-    if cells.shape[1] == 0:
-        return Region.from_sorted_keys(raster_keys(inside, si, sj), resolution_m)
-    i, j = cells
-    i0, j0 = min(si, int(i.min())), min(sj, int(j.min()))
-    i1 = max(si + inside.shape[0], int(i.max()) + 1)
-    j1 = max(sj + inside.shape[1], int(j.max()) + 1)
-    raster = np.zeros((i1 - i0, j1 - j0), dtype=bool)
-    raster[si - i0 : si - i0 + inside.shape[0], sj - j0 : sj - j0 + inside.shape[1]] = inside
-    raster[i - i0, j - j0] = True
-    return Region.from_sorted_keys(raster_keys(raster, i0, j0), resolution_m)
+def _rectangle_bounds(c, u, half_along_m: float, half_across_m: float) -> tuple[list, list]:
+    """(lo, hi) corners of the box around the rectangle centred at ``c`` with axes u, u-perp."""
+    v = np.array([-u[1], u[0]])
+    corners = np.array(
+        [c + sa * half_along_m * u + sv * half_across_m * v for sa in (-1, 1) for sv in (-1, 1)]
+    )
+    return corners.min(axis=0).tolist(), corners.max(axis=0).tolist()
 
 
 def disc_region(center: np.ndarray, radius_m: float, resolution_m: float) -> Region:
@@ -269,19 +260,45 @@ def extend_region(
     footprint and the anchor cell (module docstring).
     """
     f = extend_frame(xy, robot_xy, robot_yaw, r_obj_percentile, anchor)
-    half_cell = 0.5 * resolution_m
+    res = resolution_m
+    half_cell = 0.5 * res
     width = max(f.r_obj_m, half_cell)
     mode = ExtendMode(mode)
+    foot = np.vstack([xy, f.anchor[None, :]])
     if mode is ExtendMode.AROUND:
-        shape = _disc(f.anchor, f.r_obj_m + extent_m, resolution_m)
-        if f.r_max_m + resolution_m / math.sqrt(2.0) + 1e-6 < f.r_obj_m + extent_m:
+        radius = f.r_obj_m + extent_m
+        if f.r_max_m + res / math.sqrt(2.0) + 1e-6 < radius:
             # a footprint cell's centre lies within half a diagonal of a point within r_max of
             # the anchor, so inside the disc already: the union would add nothing
-            return Region.from_sorted_keys(raster_keys(*shape), resolution_m)
-    elif mode is ExtendMode.ACROSS:
-        shape = _rectangle(f.anchor, f.u, width, f.r_obj_m + extent_m, resolution_m)
+            foot = foot[:0]
+        c0, c1 = float(f.anchor[0]), float(f.anchor[1])
+        box = _box((c0 - radius, c1 - radius), (c0 + radius, c1 + radius), res)
+        return _shape_region(True, f.anchor, f.u, 0.0, 0.0, radius, box, foot, res)
+    if mode is ExtendMode.ACROSS:
+        c, along, across = f.anchor, width, f.r_obj_m + extent_m
     else:
-        center = f.anchor + (f.r_obj_m + 0.5 * extent_m) * f.u
-        shape = _rectangle(center, f.u, max(0.5 * extent_m, half_cell), width, resolution_m)
-    footprint = _cells(np.vstack([xy, f.anchor[None, :]]), resolution_m)
-    return _region(shape, footprint, resolution_m)
+        c = f.anchor + (f.r_obj_m + 0.5 * extent_m) * f.u
+        along, across = max(0.5 * extent_m, half_cell), width
+    box = _box(*_rectangle_bounds(c, f.u, along, across), res)
+    return _shape_region(False, c, f.u, along, across, 0.0, box, foot, res)
+
+
+def _shape_region(disc, c, u, half_along, half_across, radius, box, foot, res) -> Region:
+    """The compiled raster of a disc or rectangle joined with the footprint cells of ``foot``
+    (``kernels.shape_keys``: the same rule and float operations as ``_disc``, ``_rectangle``
+    and ``_region``)."""
+    keys = shape_keys(
+        disc,
+        float(c[0]),
+        float(c[1]),
+        float(u[0]),
+        float(u[1]),
+        float(half_along),
+        float(half_across),
+        float(radius),
+        float(res),
+        np.array(box, dtype=np.int64),
+        np.ascontiguousarray(foot, dtype=np.float64),
+        _EPS,
+    )
+    return Region.from_sorted_keys(keys, res)

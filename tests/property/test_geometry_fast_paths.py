@@ -29,9 +29,16 @@ from navpatch.services.geometry.points import (
     project_points,
 )
 from navpatch.services.geometry.quality import border_counts
-from navpatch.services.geometry.regions import add_region, percentile_linear
+from navpatch.services.geometry.regions import (
+    add_region,
+    disc_region,
+    extend_frame,
+    extend_region,
+    percentile_linear,
+    rectangle_region,
+)
 from navpatch.shared.grid import Region
-from navpatch.shared.schemas import Intrinsics, Transform
+from navpatch.shared.schemas import ExtendMode, Intrinsics, Transform
 
 SETTINGS = settings(deadline=None, max_examples=80)
 
@@ -304,3 +311,28 @@ def test_selected_ground_is_the_cluster_moved_and_filtered(cand, seed, selected,
         np.testing.assert_allclose(anchor, moved[:, :2].mean(axis=0), rtol=0, atol=1e-12)
     else:
         assert np.isnan(anchor).all()
+
+
+@SETTINGS
+@given(
+    arrays(np.float64, st.tuples(st.integers(1, 40), st.just(2)), elements=st.floats(-3, 3)),
+    st.tuples(st.floats(-6, 6), st.floats(-6, 6)),
+    st.sampled_from(list(ExtendMode)),
+    st.floats(0.0, 1.5),
+    st.sampled_from([0.05, 0.1]),
+)
+def test_extend_region_is_the_numpy_shape_joined_with_the_footprint(xy, robot, mode, e, res):
+    # the compiled raster (kernels.shape_keys) against the numpy rasters of the same rule:
+    # disc_region / rectangle_region joined with the cells of the points and of the anchor
+    f = extend_frame(xy, np.array(robot), 0.3, 90.0)
+    got = extend_region(xy, np.array(robot), 0.3, mode, e, res, 90.0)
+    width = max(f.r_obj_m, 0.5 * res)
+    if mode is ExtendMode.AROUND:
+        shape = disc_region(f.anchor, f.r_obj_m + e, res)
+    elif mode is ExtendMode.ACROSS:
+        shape = rectangle_region(f.anchor, f.u, width, f.r_obj_m + e, res)
+    else:
+        c = f.anchor + (f.r_obj_m + 0.5 * e) * f.u
+        shape = rectangle_region(c, f.u, max(0.5 * e, 0.5 * res), width, res)
+    want = shape.union(Region.from_points(np.vstack([xy, f.anchor[None, :]]), res))
+    assert got.keys.tolist() == want.keys.tolist()
