@@ -22,7 +22,7 @@ import zenoh.ext
 from navpatch.shared.bus import Bus
 from navpatch.shared.codec import encode
 from navpatch.shared.keys import Keys
-from navpatch.shared.messages import SimTruth, TruthObject, TruthShape
+from navpatch.shared.sim_messages import SimTruth, TruthObject, TruthShape
 from navpatch.shared.topics import T
 
 from .collision import Disc, Shape

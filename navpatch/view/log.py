@@ -38,10 +38,9 @@ from navpatch.shared.messages import (
     Pose,
     ProposalSet,
     RgbImage,
-    SimTruth,
-    TruthShape,
 )
 from navpatch.shared.schemas import Transform
+from navpatch.shared.sim_messages import SimTruth, TruthShape
 
 from . import layout as L
 

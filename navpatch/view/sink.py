@@ -43,9 +43,9 @@ from navpatch.shared.messages import (
     Pose,
     ProposalSet,
     RgbImage,
-    SimTruth,
 )
 from navpatch.shared.schemas import Message
+from navpatch.shared.sim_messages import SimTruth
 from navpatch.shared.topics import topic
 
 from . import layout as L

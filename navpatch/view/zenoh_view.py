@@ -31,7 +31,7 @@ from pathlib import Path
 
 from navpatch.lifecycle import bound_command
 from navpatch.shared.keys import Keys
-from navpatch.shared.messages import SimTruth
+from navpatch.shared.sim_messages import SimTruth
 
 log = logging.getLogger(__name__)
 SERVER_MEMORY_LIMIT = "1GiB"

@@ -29,11 +29,9 @@ from navpatch.shared.messages import (
     ProposalSet,
     RegionMsg,
     RgbImage,
-    SimTruth,
-    TruthObject,
-    TruthShape,
 )
 from navpatch.shared.schemas import Intrinsics, Transform
+from navpatch.shared.sim_messages import SimTruth, TruthObject, TruthShape
 
 stamps = st.floats(0, 1e6, allow_nan=False)
 unit = st.floats(0, 1, allow_nan=False)

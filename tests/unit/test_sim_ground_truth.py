@@ -17,7 +17,7 @@ from pydantic import ValidationError
 from navpatch.shared.bus import InprocBus
 from navpatch.shared.codec import MessageError, decode, encode
 from navpatch.shared.keys import Keys
-from navpatch.shared.messages import SimTruth, TruthShape
+from navpatch.shared.sim_messages import SimTruth, TruthShape
 from navpatch.sim.ground_truth import ground_truth, publish_ground_truth
 from navpatch.sim.layout import load_layout
 from navpatch.sim.world import SimWorld

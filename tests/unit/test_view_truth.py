@@ -15,8 +15,9 @@ import rerun as rr
 from badinput import corrupt, garbage, with_version, wrong_schema
 
 from navpatch.shared.codec import encode
-from navpatch.shared.messages import Pose, SimTruth, TruthObject, TruthShape
+from navpatch.shared.messages import Pose
 from navpatch.shared.schemas import Transform
+from navpatch.shared.sim_messages import SimTruth, TruthObject, TruthShape
 from navpatch.view import layout as L
 from navpatch.view import log as V
 from navpatch.view.sink import RerunSink
