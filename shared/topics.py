@@ -29,9 +29,9 @@ from .messages import (
     Pose,
     ProposalSet,
     RgbImage,
-    SimTruth,
 )
 from .schemas import Message
+from .sim_messages import SimTruth
 
 
 @dataclass(frozen=True)
