@@ -34,7 +34,7 @@ from navpatch.shared.messages import (
     ObservationSet,
     Pose,
 )
-from navpatch.shared.schemas import MAP_LIMIT_M, Modality, Transform
+from navpatch.shared.schemas import Modality, Transform
 from navpatch.shared.view import view_change, view_of
 
 from .candidates import FrameMasks, frame_candidates
@@ -44,7 +44,7 @@ from .extrinsics import camera_matrices, sensor_in_camera
 from .observations import instance_message
 from .points import project_lidar
 from .quality import admit, modality_quality
-from .support import MAP_MARGIN_M, Frame, support
+from .support import Frame, support
 from .sync import FrameSync, SyncedFrame
 
 
@@ -111,8 +111,6 @@ def observe(
         depth=depth if T_cam_depth is not None else None,
         T_cam_depth=T_cam_depth,
         depth_is_camera=T_cam_depth is not None and depth_is_camera,
-        map_bounded=max(abs(float(T_map_cam[0, 3])), abs(float(T_map_cam[1, 3])))
-        <= MAP_LIMIT_M - MAP_MARGIN_M,
     )
     masks = FrameMasks.of(
         [d.mask.bits for d in detections.detections],

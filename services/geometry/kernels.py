@@ -174,22 +174,28 @@ def depth_at_pixels(flat, width, pixels, ends, lo, hi, max_points, fx, fy, cx, c
 
 
 @kernel
-def selected_ground(cand, labels, selected, m, floor_band, use_floor):
-    """(xy, anchor): the map (x, y) of the (N, 3) camera-frame ``cand`` points of cluster
-    ``selected`` (every point when it is -1), moved by the 4x4 ``m``, without those whose map
-    z is under ``floor_band`` when ``use_floor``; and their mean, summed row after row as
+def selected_ground(cand, labels, selected, m, floor_band, use_floor, limit):
+    """(xy, anchor, beyond): the map (x, y) of the (N, 3) camera-frame ``cand`` points of
+    cluster ``selected`` (every point when it is -1), moved by the 4x4 ``m``; without those whose
+    x or y lies beyond ``limit`` (counted: ``beyond``; also NaN), nor, when ``use_floor``, those
+    whose map z is under ``floor_band``; and their mean, summed row after row as
     ``regions.mean_xy`` (NaN when none is left)."""
     n = cand.shape[0]
     xy = np.empty((n, 2))
     c = 0
+    beyond = 0
     for q in range(n):
         if selected >= 0 and labels[q] != selected:
             continue
         px, py, pz = cand[q, 0], cand[q, 1], cand[q, 2]
+        x = m[0, 0] * px + m[0, 1] * py + m[0, 2] * pz + m[0, 3]
+        y = m[1, 0] * px + m[1, 1] * py + m[1, 2] * pz + m[1, 3]
+        if not (abs(x) <= limit and abs(y) <= limit):
+            beyond += 1
+            continue
         if use_floor and not (m[2, 0] * px + m[2, 1] * py + m[2, 2] * pz + m[2, 3] >= floor_band):
             continue
-        xy[c, 0] = m[0, 0] * px + m[0, 1] * py + m[0, 2] * pz + m[0, 3]
-        xy[c, 1] = m[1, 0] * px + m[1, 1] * py + m[1, 2] * pz + m[1, 3]
+        xy[c, 0], xy[c, 1] = x, y
         c += 1
     anchor = np.full(2, np.nan)
     if c:
@@ -198,7 +204,7 @@ def selected_ground(cand, labels, selected, m, floor_band, use_floor):
             sx += xy[q, 0]
             sy += xy[q, 1]
         anchor[0], anchor[1] = sx / c, sy / c
-    return xy[:c], anchor
+    return xy[:c], anchor, beyond
 
 
 @kernel
@@ -263,7 +269,7 @@ def warm_up() -> None:
         project_rows(p, eye, 1.0, 1.0, 1.0, 1.0, 2, 2, 0.01)
         depth_at_pixels(np.ones(4, dtype=dtype), 2, pixels, ends, 0.2, 6.0, 10, *(1.0,) * 4)
     gather_in_masks(np.ones((2, 3)), np.zeros(2, dtype=np.int64), bits)
-    selected_ground(np.ones((2, 3)), np.zeros(2, dtype=np.int64), -1, eye, 0.05, True)
+    selected_ground(np.ones((2, 3)), np.zeros(2, dtype=np.int64), -1, eye, 0.05, True, 1e6)
     box = np.zeros(4, dtype=np.int64)
     for disc in (True, False):
         shape_keys(disc, *(0.0,) * 7, 0.05, box, np.zeros((1, 2)), 1e-9)

@@ -13,21 +13,12 @@ from navpatch.shared.grid import Region
 from navpatch.shared.messages import DepthImage, Detection
 from navpatch.shared.schemas import MAP_LIMIT_M, Action, Modality
 
-from .candidates import POINT_RANGE_LIMIT_M
 from .cluster import Clusters
 from .config import GeometryConfig
 from .kernels import selected_ground
 from .observations import Support
 from .points import ProjectedPoints
-from .regions import add_region, extend_region, ground_xy, mean_xy, remove_region
-
-# Ground points farther than MAP_LIMIT_M from the map origin are dropped (counted as
-# ``points_beyond_map_limit``): the cell lattice's integer keys would overflow on them. Poses are
-# bounded by the schema, but far depth or LiDAR returns along a steep ray can still land there.
-# Candidates lie within POINT_RANGE_LIMIT_M of the camera on every axis, so their map (x, y) lie
-# within sqrt(3) times that of the camera's position: with the camera farther than
-# MAP_MARGIN_M inside the limit, no point can pass it and the test is skipped (``map_bounded``).
-MAP_MARGIN_M = 10 * POINT_RANGE_LIMIT_M
+from .regions import add_region, extend_region, remove_region
 
 
 @dataclass(frozen=True)
@@ -43,7 +34,6 @@ class Frame:
     # depth aligned to the camera: T_cam_depth is exactly the identity, and applying it would
     # give back the same numbers (x * 1 + y * 0 + z * 0 + 0, never -0.0 here), so it is skipped
     depth_is_camera: bool = False
-    map_bounded: bool = False  # no candidate can reach MAP_LIMIT_M (see MAP_MARGIN_M)
 
 
 def _region(
@@ -87,40 +77,26 @@ def support(
     no_region = det.action is Action.REMOVE and modality is not Modality.LIDAR  # SPEC
     if n_clu < cfg.min_selected_cluster_points or no_region:
         return Support(modality, len(cand_cam), n_clu, None, None)
+    # ground points farther than MAP_LIMIT_M from the map origin are dropped and counted: the
+    # cell lattice's integer keys would overflow on them (poses are bounded by the schema, but far
+    # depth or LiDAR returns along a steep ray can still land there); one compiled pass
     use_floor = det.action is not Action.ADD and cfg.floor_band_m is not None
-    if frame.map_bounded:  # every step below in one compiled pass (``kernels``)
-        selected = -1 if clusters.selects_all else clusters.selected
-        xy, anchor = selected_ground(
-            cand_cam, clusters.labels, selected, frame.T_map_cam, cfg.floor_band_m or 0.0, use_floor
-        )
-        if use_floor and len(xy) < cfg.min_selected_cluster_points:
-            counters["cluster_on_floor"] += 1
+    selected = -1 if clusters.selects_all else clusters.selected
+    xy, anchor, beyond = selected_ground(
+        cand_cam,
+        clusters.labels,
+        selected,
+        frame.T_map_cam,
+        cfg.floor_band_m or 0.0,
+        use_floor,
+        MAP_LIMIT_M,
+    )
+    if beyond:
+        counters["points_beyond_map_limit"] += beyond
+        if beyond == n_clu:
             return Support(modality, len(cand_cam), n_clu, None, None)
-        region = _region(det, modality, xy, anchor, frame, cfg, counters)
-        return Support(modality, len(cand_cam), n_clu, region, anchor)
-    if clusters.selects_all:  # the same C-ordered points that gathering them would copy
-        selected = np.ascontiguousarray(cand_cam)
-    else:
-        # ``compress``: the rows a boolean index takes, three times faster on (N, 3) points
-        selected = cand_cam.compress(clusters.labels == clusters.selected, axis=0)
-    # ``transform_points`` on (N, 3) float64 points, without its conversions
-    T = frame.T_map_cam
-    points = selected @ T[:3, :3].T + T[:3, 3]
-    xy = points[:, :2]  # ``ground_xy``
-    if not frame.map_bounded:
-        inside = (np.abs(xy) <= MAP_LIMIT_M).all(axis=1)  # also False for NaN
-        if not inside.all():
-            counters["points_beyond_map_limit"] += int(np.count_nonzero(~inside))
-            points = points[inside]
-            if len(points) == 0:
-                return Support(modality, len(cand_cam), n_clu, None, None)
-            xy = ground_xy(points)
-    if use_floor:  # SPEC: EXTEND shapes
-        # ``off_floor``: the kept (x, y), a C-ordered copy as a boolean index gives
-        xy = xy.compress(points[:, 2] >= cfg.floor_band_m, axis=0)
-        if len(xy) < cfg.min_selected_cluster_points:  # n_clu and q stay the cluster's
-            counters["cluster_on_floor"] += 1
-            return Support(modality, len(cand_cam), n_clu, None, None)
-    anchor = mean_xy(xy)
+    if use_floor and len(xy) < cfg.min_selected_cluster_points:  # SPEC: EXTEND shapes
+        counters["cluster_on_floor"] += 1  # n_clu and q stay the cluster's
+        return Support(modality, len(cand_cam), n_clu, None, None)
     region = _region(det, modality, xy, anchor, frame, cfg, counters)
     return Support(modality, len(cand_cam), n_clu, region, anchor)

@@ -297,15 +297,19 @@ def test_projection_and_mask_gathering_are_the_plain_numpy(pts, masks):
     st.booleans(),
 )
 def test_selected_ground_is_the_cluster_moved_and_filtered(cand, seed, selected, band, floor):
-    # plain numpy: the cluster's rows (every row for -1), moved into the map, the rows under the
-    # floor band dropped when asked, their (x, y) and the mean of those
+    # plain numpy: the cluster's rows (every row for -1), moved into the map, the rows whose x or
+    # y lies beyond the limit (2.5 m here) dropped and counted, then those under the floor band
+    # when asked, their (x, y) and the mean of those
     labels = np.random.default_rng(seed).integers(0, 4, len(cand))
     T = np.array([[0.6, -0.8, 0, 3.0], [0.8, 0.6, 0, -1.0], [0, 0, 1, 0.4], [0, 0, 0, 1.0]])
     rows = cand if selected < 0 else cand[labels == selected]
     moved = rows @ T[:3, :3].T + T[:3, 3]
+    inside = (np.abs(moved[:, :2]) <= 2.5).all(axis=1)
+    moved = moved[inside]
     if floor:
         moved = moved[moved[:, 2] >= band]
-    xy, anchor = selected_ground(cand, labels, selected, T, band, floor)
+    xy, anchor, beyond = selected_ground(cand, labels, selected, T, band, floor, 2.5)
+    assert beyond == int(np.count_nonzero(~inside))
     np.testing.assert_allclose(xy, moved[:, :2], rtol=0, atol=1e-12)
     if len(moved):
         np.testing.assert_allclose(anchor, moved[:, :2].mean(axis=0), rtol=0, atol=1e-12)
