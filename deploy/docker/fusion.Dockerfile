@@ -20,7 +20,10 @@ FROM python:3.11-slim
 RUN useradd --create-home --uid 10001 --user-group navpatch
 COPY --from=build /opt/venv /opt/venv
 COPY deploy/docker/healthcheck.py /opt/navpatch/healthcheck.py
-ENV PATH=/opt/venv/bin:$PATH PYTHONUNBUFFERED=1 PYTHONDONTWRITEBYTECODE=1
+# numba's compiled ray clearing is cached in the compose file's tmpfs (the root is read-only): it
+# is compiled once when the container starts, before the service reports ready
+ENV PATH=/opt/venv/bin:$PATH PYTHONUNBUFFERED=1 PYTHONDONTWRITEBYTECODE=1 \
+    NUMBA_CACHE_DIR=/tmp/numba
 USER navpatch
 WORKDIR /home/navpatch
 CMD ["python", "-m", "navpatch.services.fusion"]

@@ -21,6 +21,7 @@ from navpatch.shared.topics import T
 
 from .config import FusionConfig
 from .core import FusionCore
+from .rays import warm_up
 from .schedule import FusionSchedule
 
 
@@ -29,6 +30,7 @@ class FusionNode(Service):
 
     def __init__(self, bus: Bus, keys: Keys, config: FusionConfig, **kw):
         super().__init__(bus, keys, **kw)
+        warm_up()  # the compiled ray clearing, before the first scan waits for it
         self.poses = PoseHistory()
         self.schedule = FusionSchedule(FusionCore(config), self.poses.matrix_at)
         self.out = self.output_topic(T.costmap)

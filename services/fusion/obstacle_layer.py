@@ -9,9 +9,8 @@ It behaves like Nav2's ObstacleLayer with the decay of STVL (the layer the paper
 * clearing: a ray from the sensor's cell to each point's cell, cut at raytrace_max_range_m,
   clears every cell it crosses except the endpoint. Rays go cell to cell (8-connected
   Bresenham, as Nav2's raytraceLine), so points that share an endpoint cell share one ray: a
-  scan of 20k wall and object returns becomes a few thousand rays, drawn in one
-  ``cv2.polylines`` call into a window around the sensor (about 4-5 ms for such a scan on
-  2 cores; 20k returns scattered over an area, 20k distinct rays, take about 20 ms).
+  scan of 20k wall and object returns becomes a few thousand rays, drawn by one compiled loop
+  into a window around the sensor (``rays``: OpenCV's 8-connected line, cell for cell).
 * marking, after clearing (so a cell hit in this scan survives the rays of this scan): a point
   within obstacle_max_range_m (horizontal distance) stamps its cell with the scan's time.
 * decay: ``costs(stamp)`` is LETHAL 254 where a cell was last marked within obstacle_decay_s of
@@ -25,13 +24,13 @@ from __future__ import annotations
 
 import sys
 
-import cv2
 import numpy as np
 
 from navpatch.shared.grid import GridSpec
 from navpatch.shared.schemas import MAP_LIMIT_M
 
 from .config import FusionConfig
+from .rays import draw_rays
 
 LETHAL = 254
 Box = tuple[int, int, int, int]  # (row0, row1, col0, col1), half-open
@@ -132,11 +131,8 @@ class ObstacleLayer:
         # the ray's last cell before its endpoint: step n-1 of its n steps (8-connected)
         last_r = (2 * (n - 1) * dr + n) // (2 * n)
         last_c = (2 * (n - 1) * dc + n) // (2 * n)
-        segments = np.empty((n.size, 2, 2), dtype=np.int32)
-        segments[:, 0, 0], segments[:, 0, 1] = -lo_c, -lo_r
-        segments[:, 1, 0], segments[:, 1, 1] = last_c - lo_c, last_r - lo_r
         drawn = np.zeros(shape, dtype=np.uint8)
-        cv2.polylines(drawn, list(segments), False, 1, 1, cv2.LINE_8)
+        draw_rays(drawn, -lo_r, -lo_c, last_r - lo_r, last_c - lo_c)  # cv2's LINE_8 cells
 
         # the window's part inside the grid
         h, w = self.grid.shape

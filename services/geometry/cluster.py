@@ -14,7 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kernels import kernel
+from navpatch.shared.compiled import kernel
+
 from .linking import linked_components, set_components
 
 __all__ = [

@@ -14,27 +14,17 @@ Against the numpy version (2401 frames: the benchmark frame, synthetic scenes wi
 mode and extent, inputs recorded from replays and simulated trials) every cell, count, score and
 decision is the same; 134 frames' anchors differ, by at most 2.7e-15 m.
 
-``kernel`` caches the machine code on disk where a cache directory is writable; ``warm_up``
-compiles or loads every kernel of the stage before a service declares itself ready.
+``shared.compiled.kernel`` caches the machine code on disk where a cache directory is writable;
+``warm_up`` compiles or loads every kernel of the stage before a service declares itself ready.
 """
 
 from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
-
-def kernel(fn):
-    """``numba.njit`` with its machine code cached on disk where a writable cache directory
-    exists (``NUMBA_CACHE_DIR``, the package's ``__pycache__``, the user's cache), compiled
-    afresh in each process where none does (a read-only container without ``NUMBA_CACHE_DIR``)
-    instead of numba's error."""
-    try:
-        return numba.njit(cache=True)(fn)
-    except RuntimeError:  # "cannot cache function ...: no locator available"
-        return numba.njit(fn)
+from navpatch.shared.compiled import kernel
 
 
 @kernel

@@ -23,7 +23,7 @@ some 60 calls of fixed overhead per frame: on the benchmark frame (8 sets, 7200 
 machine) clustering and selection took 1.15 ms that way and take 0.47 ms compiled, and after
 150 ms idle, as a 6 Hz worker is between frames, 2.3 ms against 1.2 ms. numba's sorts are several
 times slower than numpy's, so voxels are grouped by a counting sort and medians are found by
-selection. The machine code is cached (``kernels.kernel``); ``kernels.warm_up`` compiles or
+selection. The machine code is cached (``shared.compiled.kernel``); ``kernels.warm_up`` compiles or
 loads it before a service declares itself ready.
 """
 
@@ -33,7 +33,7 @@ import math
 
 import numpy as np
 
-from .kernels import kernel
+from navpatch.shared.compiled import kernel
 
 _DENSE_CELLS_MAX = 1 << 22  # voxel-id grid of a set's block when it has at most this many cells
 _NEAR = np.array([o for o in np.ndindex(3, 3, 3) if o > (1, 1, 1)], dtype=np.int64) - 1
