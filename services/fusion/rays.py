@@ -6,7 +6,7 @@ an area (vegetation, rain, a crowd) is 20k distinct rays, and there the list of 
 ``polylines`` takes and its per-line setup cost more than the cells drawn. On the latency
 benchmark's scattered stream (20k returns 1 to 8 m around the sensor; 2-core machine, the two
 versions one after the other, twice) folding a scan took 22-24 ms with ``cv2.polylines`` and
-takes 10-12 ms with this loop, most of it the loop's 1.8 million cell writes; the realistic
+takes 10-12 ms with this loop (17 000 rays, 1.4 million cell writes); the realistic
 stream's scan went from 3.9-4.4 to 3.5-4.0 ms.
 
 The cells are OpenCV's ``LineIterator`` with ``connectivity=8`` and ``leftToRight=True`` (what
