@@ -179,9 +179,16 @@ async def _zenoh(settings, frame, trials: int, out: Path, mode: str = "peer") ->
             await bus.close()
 
 
-def _median_ms(fn, n: int) -> float:
+IDLE_S = 0.15
+"""How long a 6 Hz grounding-fed geometry worker waits between frames (about 1/6 s less its
+own compute): ``stage_ms.geometry_after_idle`` sleeps this long before each call."""
+
+
+def _median_ms(fn, n: int, idle_s: float = 0.0) -> float:
     times = []
     for _ in range(n):
+        if idle_s:
+            time.sleep(idle_s)
         t0 = time.perf_counter()
         fn()
         times.append((time.perf_counter() - t0) * 1e3)
@@ -189,7 +196,17 @@ def _median_ms(fn, n: int) -> float:
 
 
 def stage_compute(settings, frame, n: int = 30) -> dict[str, dict[str, float]]:
-    """Median compute of each stage's core on the benchmark frame."""
+    """Median compute of each stage's core on the benchmark frame.
+
+    * ``geometry``: ``observe`` called back to back (the figure issue 15's target is set on);
+    * ``geometry_after_idle``: the same after ``IDLE_S`` asleep before each call, as the service
+      computes at 6 Hz: on a shared VM the caches have lost the stage's code and data by then;
+    * ``patches``: the same observations again every 0.25 s: after the second (the commit),
+      updates that refresh the patches and change nothing;
+    * ``patches_commit``: the update on the latency path, the second frame of fresh instances,
+      which commits all four (the first frame is untimed);
+    * the codec, encode and decode of the scan and of the detections.
+    """
     from navpatch.services.geometry.core import observe
     from navpatch.services.patches.core import PatchCore
 
@@ -198,16 +215,27 @@ def stage_compute(settings, frame, n: int = 30) -> dict[str, dict[str, float]]:
     core = PatchCore(settings.patches)
     stamps = iter(np.arange(0, 1e6, FRAME_SPACING_S))
 
+    def geometry():
+        observe(dets, lidar, depth, pose.pose, settings.geometry)
+
     def patches_update():
         core.update(obs.model_copy(update={"stamp": float(next(stamps))}))
 
+    commit_times = []
+    for _ in range(n):
+        fresh = PatchCore(settings.patches)
+        fresh.update(obs.model_copy(update={"stamp": 0.0}))
+        second = obs.model_copy(update={"stamp": FRAME_SPACING_S})
+        t0 = time.perf_counter()
+        events, _ = fresh.update(second)
+        commit_times.append((time.perf_counter() - t0) * 1e3)
+        if sum(e.kind is PatchEventKind.COMMIT for e in events) != len(dets.detections):
+            raise RuntimeError("the benchmark frame's second update did not commit every instance")
     return {
-        "geometry": {
-            "median": _median_ms(
-                lambda: observe(dets, lidar, depth, pose.pose, settings.geometry), n
-            )
-        },
+        "geometry": {"median": _median_ms(geometry, n)},
+        "geometry_after_idle": {"median": _median_ms(geometry, n, idle_s=IDLE_S), "idle_s": IDLE_S},
         "patches": {"median": _median_ms(patches_update, n)},
+        "patches_commit": {"median": float(np.median(commit_times))},
         "codec_lidar_20k": {"median": _median_ms(lambda: decode(encode(lidar), type(lidar)), n)},
         "codec_detections": {"median": _median_ms(lambda: decode(encode(dets), type(dets)), n)},
     }

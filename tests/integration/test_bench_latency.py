@@ -19,7 +19,9 @@ def test_latency_json_keys(tmp_path):
         stats = data["detection_to_commit_ms"][path]
         assert stats["n"] >= 4  # four instances commit per trial
         assert 0 < stats["median"] <= stats["p99"]
-    assert {"geometry", "patches"} <= set(data["stage_ms"])
+    stages = data["stage_ms"]
+    assert {"geometry", "geometry_after_idle", "patches", "patches_commit"} <= set(stages)
+    assert stages["geometry_after_idle"]["idle_s"] == 0.15
     fusion = data["fusion_ms"]
     for name in ("tick_400", "tick_400_scattered", "tick_2000", "tick_2000_scattered"):
         tick = fusion[name]
