@@ -231,14 +231,16 @@ def stage_compute(settings, frame, n: int = 30) -> dict[str, dict[str, float]]:
         commit_times.append((time.perf_counter() - t0) * 1e3)
         if sum(e.kind is PatchEventKind.COMMIT for e in events) != len(dets.detections):
             raise RuntimeError("the benchmark frame's second update did not commit every instance")
-    return {
+    out = {
         "geometry": {"median": _median_ms(geometry, n)},
-        "geometry_after_idle": {"median": _median_ms(geometry, n, idle_s=IDLE_S), "idle_s": IDLE_S},
         "patches": {"median": _median_ms(patches_update, n)},
         "patches_commit": {"median": float(np.median(commit_times))},
         "codec_lidar_20k": {"median": _median_ms(lambda: decode(encode(lidar), type(lidar)), n)},
         "codec_detections": {"median": _median_ms(lambda: decode(encode(dets), type(dets)), n)},
     }
+    # last: after a run of sleeps the back-to-back loops above read up to twice their time
+    out["geometry_after_idle"] = {"median": _median_ms(geometry, n, IDLE_S), "idle_s": IDLE_S}
+    return out
 
 
 def fusion_time(size: int, n_patches: int = 100, n: int = 30) -> dict[str, float]:
