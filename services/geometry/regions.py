@@ -2,7 +2,7 @@
 
 Map-frame cluster points are projected to the ground by dropping z. For EXTEND and REMOVE the
 points on the floor plane (map z below ``GeometryConfig.floor_band_m``, ours 0.05 m; the map
-frame's z = 0 is the floor) are left out first (``off_floor``, applied by ``core``): a mask that
+frame's z = 0 is the floor) are left out first (``kernels.selected_ground``): a mask that
 bleeds onto the floor brings floor points into the cluster, which chain along the floor through
 the 0.12 m clustering and inflated cone keep-out discs to thousands of cells. ADD keeps them:
 a floor cable is nothing but floor-level points. Then:
@@ -41,18 +41,6 @@ from .kernels import shape_keys
 
 _EPS = 1e-9
 _LOW_WORD = np.int64(0xFFFFFFFF)  # a cell key's j half (``shared.grid.cell_keys``)
-
-
-def ground_xy(points_map: np.ndarray) -> np.ndarray:
-    """(N, 2) ground projection of (N, 3) map-frame points (z dropped)."""
-    return np.asarray(points_map, dtype=np.float64).reshape(-1, 3)[:, :2]
-
-
-def off_floor(points_map: np.ndarray, floor_band_m: float) -> np.ndarray:
-    """(N,) True for the (N, 3) map-frame points at or above ``floor_band_m`` (map z = 0 is the
-    floor); NaN heights count as on the floor."""
-    z = np.asarray(points_map, dtype=np.float64).reshape(-1, 3)[:, 2]
-    return z >= floor_band_m
 
 
 def add_region(xy: np.ndarray, resolution_m: float) -> Region:

@@ -5,12 +5,12 @@ import math
 import numpy as np
 import pytest
 
+from navpatch.services.geometry.kernels import selected_ground
 from navpatch.services.geometry.regions import (
     add_region,
     disc_kernel,
     extend_frame,
     extend_region,
-    ground_xy,
     remove_region,
 )
 from navpatch.shared.grid import Region
@@ -28,7 +28,11 @@ def cells(region: Region) -> set[tuple[int, int]]:
 
 
 def test_ground_projection_drops_z():
-    np.testing.assert_array_equal(ground_xy(np.array([[1.0, 2.0, 3.0]])), [[1.0, 2.0]])
+    xy, anchor, _ = selected_ground(
+        np.array([[1.0, 2.0, 3.0]]), np.zeros(1, np.int64), -1, np.eye(4), 0.0, False, 1e6
+    )
+    np.testing.assert_array_equal(xy, [[1.0, 2.0]])
+    np.testing.assert_array_equal(anchor, [1.0, 2.0])
 
 
 def test_add_rasterizes_by_floor():

@@ -33,7 +33,8 @@ import pytest
 
 from navpatch.services.geometry.config import GeometryConfig
 from navpatch.services.geometry.core import observe
-from navpatch.services.geometry.regions import extend_frame, extend_region, off_floor
+from navpatch.services.geometry.kernels import selected_ground
+from navpatch.services.geometry.regions import extend_frame, extend_region
 from navpatch.shared.messages import DepthImage, Detection, Detections, Mask
 from navpatch.shared.schemas import (
     Action,
@@ -185,8 +186,11 @@ def test_floor_only_cluster_gives_no_extend_region_and_is_counted():
 
 
 def test_off_floor_by_hand():
-    pts = np.array([[0, 0, 0.0], [0, 0, 0.049], [0, 0, 0.05], [0, 0, 0.3], [0, 0, np.nan]])
-    assert off_floor(pts, 0.05).tolist() == [False, False, True, True, False]
+    # the floor band: z >= 0.05 m stays, NaN heights count as on the floor (identity pose)
+    pts = np.array([[0, 0, 0.0], [1, 0, 0.049], [2, 0, 0.05], [3, 0, 0.3], [4, 0, np.nan]])
+    labels = np.zeros(len(pts), dtype=np.int64)
+    xy, _, _ = selected_ground(pts, labels, -1, np.eye(4), 0.05, True, 1e6)
+    assert xy[:, 0].tolist() == [2.0, 3.0]
 
 
 # Ten points on the x axis at x = 0.1 * k (k = 0..9) plus one outlier at x = 5.51: centroid
