@@ -11,13 +11,19 @@ message to receiving a ``COMMIT`` event it caused, through the geometry and patc
   process and then linked directly, all on loopback (as the robot's services run on one host);
 * ``zenoh_via_router``: the same in client mode, every message through the router (as services
   on different hosts, or behind access control, run);
-* ``inproc``: the same nodes on the in-process bus (codec included, no transport).
+* ``inproc``: the same nodes on the in-process bus (codec included, no transport), each sample
+  put as soon as the bus has drained: the compute of the path, hot;
+* ``inproc_after_gap``: the same after ``SENSOR_GAP_S`` idle before each sample, as long as the
+  Zenoh runs wait for the sensors to be taken in: the compute of the path as the services over
+  Zenoh find it, so that ``zenoh`` minus it is what the transport adds.
 
 Beside it, in the same run, ``hop_ms`` (``bench_hop``): one hop between two processes, bare
 zenoh-python beside the project's bus (Service shell, inbox, codec, validation), 2 kB and 240 kB.
 
 Writes ``DIR/latency.json`` (the raw samples too) and the effective configuration beside it as
-``DIR/config.json``, then their histogram as ``DIR/latency.png`` (``navpatch.plots``).
+``DIR/config.json``, then their histogram as ``DIR/latency.png`` (``navpatch.plots``). The JSON's
+``targets`` holds issue 15's targets beside the figures of the run (``bench_targets``). Each
+stage's core alone is ``bench_stages``'s.
 """
 
 from __future__ import annotations
@@ -35,12 +41,13 @@ import numpy as np
 
 from navpatch.bench_fusion import fusion_tick_bench, stats_ms
 from navpatch.bench_hop import hop_bench
+from navpatch.bench_stages import FRAME_SPACING_S, fusion_time, stage_compute
+from navpatch.bench_targets import verdict
 from navpatch.nodes import build_node
 from navpatch.plots import SAMPLES_KEY, latency_png, optional
 from navpatch.settings import effective_config, load_settings
 from navpatch.shared.bus import Bus, InprocBus
 from navpatch.shared.codec import decode, encode
-from navpatch.shared.grid import GridSpec, Region
 from navpatch.shared.keys import Keys
 from navpatch.shared.messages import PatchEvent, PatchSet
 from navpatch.shared.schemas import PatchEventKind
@@ -48,7 +55,9 @@ from navpatch.shared.schemas import PatchEventKind
 FRAME_INDEX = 30
 LIDAR_POINTS = 20_000
 TRIAL_PERIOD_S = 30.0
-FRAME_SPACING_S = 0.25
+SENSOR_GAP_S = 0.03
+"""s between putting a frame's sensor messages and its detections over Zenoh: the services take
+the sensors in first, as on a robot where they stream continuously."""
 
 
 def bench_frame():
@@ -89,7 +98,9 @@ def _stamped(msg, stamp: float, **extra):
     return msg.model_copy(update={"stamp": stamp, **extra})
 
 
-async def _measure(bus: Bus, keys: Keys, frame, trials: int, settle) -> list[float]:
+async def _measure(
+    bus: Bus, keys: Keys, frame, trials: int, settle, gap_s: float = 0.0
+) -> list[float]:
     pose, lidar, depth, dets = frame
     pubs = {
         k: bus.publisher(k, block_on_congestion=True) for k in (keys.pose, keys.lidar, keys.depth)
@@ -127,8 +138,10 @@ async def _measure(bus: Bus, keys: Keys, frame, trials: int, settle) -> list[flo
             # the sample is the detection's own path, not the queue of sensor decoding ahead
             if isinstance(bus, InprocBus):
                 await bus.drain()
+                if gap_s:  # idle as long as the services over Zenoh are before each sample
+                    await asyncio.sleep(gap_s)
             else:
-                await asyncio.sleep(0.03)
+                await asyncio.sleep(SENSOR_GAP_S)
             t0 = time.perf_counter()
             det_pub.put(payload)
             if isinstance(bus, InprocBus):
@@ -151,14 +164,14 @@ async def _arrived(commits: list[tuple[float, float]], stamp: float, n: int) -> 
         await asyncio.sleep(0.001)
 
 
-async def _inproc(settings, frame, trials: int) -> list[float]:
+async def _inproc(settings, frame, trials: int, gap_s: float = 0.0) -> list[float]:
     bus = InprocBus()
     keys = Keys(settings.robot_id)
     nodes = [build_node(n, bus, settings) for n in ("geometry", "patches")]
     for node in nodes:
         await node.start()
     try:
-        return await _measure(bus, keys, frame, trials, bus.drain)
+        return await _measure(bus, keys, frame, trials, bus.drain, gap_s)
     finally:
         await bus.close()
 
@@ -179,98 +192,6 @@ async def _zenoh(settings, frame, trials: int, out: Path, mode: str = "peer") ->
             await bus.close()
 
 
-IDLE_S = 0.15
-"""How long a 6 Hz grounding-fed geometry worker waits between frames (about 1/6 s less its
-own compute): ``stage_ms.geometry_after_idle`` sleeps this long before each call."""
-
-
-def _median_ms(fn, n: int, idle_s: float = 0.0) -> float:
-    times = []
-    for _ in range(n):
-        if idle_s:
-            time.sleep(idle_s)
-        t0 = time.perf_counter()
-        fn()
-        times.append((time.perf_counter() - t0) * 1e3)
-    return float(np.median(times))
-
-
-def stage_compute(settings, frame, n: int = 30) -> dict[str, dict[str, float]]:
-    """Median compute of each stage's core on the benchmark frame.
-
-    * ``geometry``: ``observe`` called back to back (the figure issue 15's target is set on);
-    * ``geometry_after_idle``: the same after ``IDLE_S`` asleep before each call, as the service
-      computes at 6 Hz: on a shared VM the caches have lost the stage's code and data by then;
-    * ``patches``: the same observations again every 0.25 s: after the second (the commit),
-      updates that refresh the patches and change nothing;
-    * ``patches_commit``: the update on the latency path, the second frame of fresh instances,
-      which commits all four (the first frame is untimed);
-    * the codec, encode and decode of the scan and of the detections.
-    """
-    from navpatch.services.geometry.core import observe
-    from navpatch.services.patches.core import PatchCore
-
-    pose, lidar, depth, dets = frame
-    obs = observe(dets, lidar, depth, pose.pose, settings.geometry)
-    core = PatchCore(settings.patches)
-    stamps = iter(np.arange(0, 1e6, FRAME_SPACING_S))
-
-    def geometry():
-        observe(dets, lidar, depth, pose.pose, settings.geometry)
-
-    def patches_update():
-        core.update(obs.model_copy(update={"stamp": float(next(stamps))}))
-
-    commit_times = []
-    for _ in range(n):
-        fresh = PatchCore(settings.patches)
-        fresh.update(obs.model_copy(update={"stamp": 0.0}))
-        second = obs.model_copy(update={"stamp": FRAME_SPACING_S})
-        t0 = time.perf_counter()
-        events, _ = fresh.update(second)
-        commit_times.append((time.perf_counter() - t0) * 1e3)
-        if sum(e.kind is PatchEventKind.COMMIT for e in events) != len(dets.detections):
-            raise RuntimeError("the benchmark frame's second update did not commit every instance")
-    out = {
-        "geometry": {"median": _median_ms(geometry, n)},
-        "patches": {"median": _median_ms(patches_update, n)},
-        "patches_commit": {"median": float(np.median(commit_times))},
-        "codec_lidar_20k": {"median": _median_ms(lambda: decode(encode(lidar), type(lidar)), n)},
-        "codec_detections": {"median": _median_ms(lambda: decode(encode(dets), type(dets)), n)},
-    }
-    # last: after a run of sleeps the back-to-back loops above read up to twice their time
-    out["geometry_after_idle"] = {"median": _median_ms(geometry, n, IDLE_S), "idle_s": IDLE_S}
-    return out
-
-
-def fusion_time(size: int, n_patches: int = 100, n: int = 30) -> dict[str, float]:
-    """Median time of one frozen ``compose`` call (one scan, one stamp, ``n_patches`` patches):
-    a part of the tick only; the tick itself is ``bench_fusion``'s."""
-    from navpatch.services.fusion.config import FusionConfig
-    from navpatch.services.fusion.core import FusionCore
-    from navpatch.services.fusion.static_map import StaticMap
-
-    rng = np.random.default_rng(0)
-    grid = GridSpec("map", 0.05, 0.0, 0.0, size, size)
-    costs = np.zeros(grid.shape, np.uint8)
-    costs[:, :2] = costs[:, -2:] = costs[:2] = costs[-2:] = 254  # walls
-    core = FusionCore(FusionConfig(), StaticMap(grid, costs))
-    patches = []
-    for k in range(n_patches):
-        c = rng.integers(20, size - 20, 2)
-        half = rng.integers(5, 10, 2)  # 100..400 cells
-        ii, jj = np.mgrid[c[0] - half[0] : c[0] + half[0], c[1] - half[1] : c[1] + half[1]]
-        cells = np.stack([ii.ravel(), jj.ravel()], 1)
-        patches.append((("ADD", "REMOVE", "EXTEND")[k % 3], Region.from_cells(cells, 0.05)))
-    core.set_patches(patches)
-    ang = rng.uniform(0, 2 * np.pi, 20_000)
-    rad = rng.uniform(1, 8, 20_000)
-    centre = size * 0.025
-    pts = np.stack([centre + rad * np.cos(ang), centre + rad * np.sin(ang), 0.3 + 0 * ang], 1)
-    core.update_lidar(pts, np.array([centre, centre]), 0.0)
-    return {"median": _median_ms(lambda: core.compose(0.1), n), "patches": n_patches}
-
-
 def machine() -> dict[str, Any]:
     pkgs = ("numpy", "scipy", "eclipse-zenoh", "opencv-python-headless", "msgpack", "pydantic")
     return {
@@ -288,6 +209,8 @@ def run_latency_bench(out: Path, trials: int = 200) -> dict[str, Any]:
     hops = hop_bench(samples=max(30, 2 * trials))  # the bare limit beside the bus, same run
     samples = {  # raw, kept in the JSON too: plots.latency_png draws them
         "inproc": asyncio.run(_inproc(settings, frame, trials)),
+        # the same, idle before each sample as long as the Zenoh runs are: cold compute alone
+        "inproc_after_gap": asyncio.run(_inproc(settings, frame, trials, SENSOR_GAP_S)),
         "zenoh": asyncio.run(_zenoh(settings, frame, trials, out, "peer")),
         "zenoh_via_router": asyncio.run(_zenoh(settings, frame, trials, out, "client")),
     }
@@ -308,6 +231,7 @@ def run_latency_bench(out: Path, trials: int = 200) -> dict[str, Any]:
         "machine": machine(),
         SAMPLES_KEY: {k: [round(s, 4) for s in v] for k, v in samples.items()},
     }
+    result["targets"] = verdict(result)
     (out / "latency.json").write_text(json.dumps(result, indent=2))
     (out / "config.json").write_text(effective_config(settings))
     optional(latency_png, out / "latency.json")  # latency.png; a line, not a figure, without view

@@ -42,6 +42,14 @@ def bench_latency(
     setup_logging("WARNING")
     result = run_latency_bench(out, trials=trials)
     console.print_json(json.dumps(result))
+    targets, quiet = result["targets"], result["targets"]["machine"]
+    for path, t in targets["figures"].items():
+        mark = "met" if t["met"] else "NOT met"
+        console.print(f"{path}: {t['value']:.2f} (target <= {t['at_most']:g} {t['unit']}) {mark}")
+    console.print(
+        f"machine: bare 2 kB hop {quiet['bare_hop_2kB_ms']:.3f} ms (protocol <= "
+        f"{quiet['protocol_ms']:g}, the issue's quiet machine {quiet['issue_quiet_ms']:g})"
+    )
 
 
 @bench_app.command("grounding")

@@ -15,7 +15,7 @@ def test_latency_json_keys(tmp_path):
     result = CliRunner().invoke(app, ["bench", "latency", "--out", str(tmp_path), "--trials", "2"])
     assert result.exit_code == 0, result.output
     data = json.loads((tmp_path / "latency.json").read_text())
-    for path in ("zenoh", "zenoh_via_router", "inproc"):
+    for path in ("zenoh", "zenoh_via_router", "inproc", "inproc_after_gap"):
         stats = data["detection_to_commit_ms"][path]
         assert stats["n"] >= 4  # four instances commit per trial
         assert 0 < stats["median"] <= stats["p99"]
@@ -35,6 +35,12 @@ def test_latency_json_keys(tmp_path):
     assert fusion["compose_only_2000"]["median"] > 0
     assert data["frame"] == {"lidar_points": 20000, "depth": [240, 424], "instances": 4}
     assert data["machine"]["cores"] >= 1
+    # issue 15's targets, each beside this run's figure, and the machine's own bare hop
+    targets = data["targets"]
+    zenoh_median = targets["figures"]["detection_to_commit_ms.zenoh.median"]["value"]
+    assert zenoh_median == data["detection_to_commit_ms"]["zenoh"]["median"]
+    assert len(targets["met"]) + len(targets["not_met"]) == len(targets["figures"]) == 7
+    assert targets["machine"]["bare_hop_2kB_ms"] == data["hop_ms"]["bare"]["2kB"]["median"]
     # the raw samples behind each summary, and their histogram beside the JSON
     samples = data["detection_to_commit_samples_ms"]
     assert {k: len(v) for k, v in samples.items()} == {
