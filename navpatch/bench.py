@@ -21,7 +21,10 @@ Beside it, in the same run, ``hop_ms`` (``bench_hop``): one hop between two proc
 zenoh-python beside the project's bus (Service shell, inbox, codec, validation), 2 kB and 240 kB.
 
 Writes ``DIR/latency.json`` (the raw samples too) and the effective configuration beside it as
-``DIR/config.json``, then their histogram as ``DIR/latency.png`` (``navpatch.plots``). The JSON's
+``DIR/config.json``, then their histogram as ``DIR/latency.png`` (``navpatch.plots``). A fourth
+Zenoh run, peer mode again with the services tracing (``shared.trace``), gives
+``detection_to_commit_steps_ms``: where each committing frame's time goes (``bench_steps``), and
+its own samples beside them, to show what the tracing costs. The JSON's
 ``targets`` holds issue 15's targets beside the figures of the run (``bench_targets``). Each
 stage's core alone is ``bench_stages``'s.
 """
@@ -42,10 +45,12 @@ import numpy as np
 from navpatch.bench_fusion import fusion_tick_bench, stats_ms
 from navpatch.bench_hop import hop_bench
 from navpatch.bench_stages import FRAME_SPACING_S, fusion_time, stage_compute
+from navpatch.bench_steps import load_traces, steps_ms
 from navpatch.bench_targets import verdict
 from navpatch.nodes import build_node
 from navpatch.plots import SAMPLES_KEY, latency_png, optional
 from navpatch.settings import effective_config, load_settings
+from navpatch.shared import trace
 from navpatch.shared.bus import Bus, InprocBus
 from navpatch.shared.codec import decode, encode
 from navpatch.shared.keys import Keys
@@ -99,8 +104,16 @@ def _stamped(msg, stamp: float, **extra):
 
 
 async def _measure(
-    bus: Bus, keys: Keys, frame, trials: int, settle, gap_s: float = 0.0
+    bus: Bus,
+    keys: Keys,
+    frame,
+    trials: int,
+    settle,
+    gap_s: float = 0.0,
+    frames: list[tuple[float, float, float]] | None = None,
 ) -> list[float]:
+    """The samples, ms; ``frames`` (if given) gets (stamp, t0, first commit received) of each
+    committing frame, for the steps of a traced run."""
     pose, lidar, depth, dets = frame
     pubs = {
         k: bus.publisher(k, block_on_congestion=True) for k in (keys.pose, keys.lidar, keys.depth)
@@ -151,6 +164,8 @@ async def _measure(
             await asyncio.wait_for(_arrived(commits, stamp, expected[seq]), 10)
             seq += 1
             hits = [t - t0 for s, t in commits if abs(s - stamp) < 1e-6]
+            if frames is not None and hits:
+                frames.append((stamp, t0, t0 + min(hits)))
             samples += hits
             committed += len(hits)
             if committed >= 4:
@@ -176,18 +191,29 @@ async def _inproc(settings, frame, trials: int, gap_s: float = 0.0) -> list[floa
         await bus.close()
 
 
-async def _zenoh(settings, frame, trials: int, out: Path, mode: str = "peer") -> list[float]:
+async def _zenoh(
+    settings,
+    frame,
+    trials: int,
+    out: Path,
+    mode: str = "peer",
+    traced: list[tuple[float, float, float]] | None = None,
+) -> list[float]:
+    """Samples over Zenoh; with ``traced`` (a list) the services record their steps
+    (``shared.trace``) into ``out/trace_<mode>/`` and ``traced`` gets the committing frames."""
     from navpatch.launcher import Launcher
     from navpatch.shared.zenoh_bus import ZenohBus
 
     logs = out / f"logs_{mode}"
-    with Launcher(services=("geometry", "patches"), log_dir=logs, zenoh_mode=mode) as up:
+    env = {} if traced is None else {trace.ENV: str(out / f"trace_{mode}")}
+    services = ("geometry", "patches")
+    with Launcher(services=services, log_dir=logs, zenoh_mode=mode, extra_env=env) as up:
         await asyncio.to_thread(up.wait_ready, 60.0)
         bus = ZenohBus(up.client_settings())
         try:
-            return await _measure(
-                bus, Keys(settings.robot_id), frame, trials, lambda: asyncio.sleep(0.5)
-            )
+            settle = lambda: asyncio.sleep(0.5)  # noqa: E731
+            keys = Keys(settings.robot_id)
+            return await _measure(bus, keys, frame, trials, settle, frames=traced)
         finally:
             await bus.close()
 
@@ -214,9 +240,18 @@ def run_latency_bench(out: Path, trials: int = 200) -> dict[str, Any]:
         "zenoh": asyncio.run(_zenoh(settings, frame, trials, out, "peer")),
         "zenoh_via_router": asyncio.run(_zenoh(settings, frame, trials, out, "client")),
     }
+    # where the time goes: the peer run again, its services recording their steps
+    traced: list[tuple[float, float, float]] = []
+    traced_ms = asyncio.run(_zenoh(settings, frame, trials, out, "peer", traced))
+    keys = Keys(settings.robot_id)
+    step_keys = {"detections": keys.detections, "observations": keys.observations,
+                 "patch_events": keys.patch_events}  # fmt: skip
+    steps = steps_ms(traced, load_traces(out / "trace_peer"), step_keys)
+    steps["samples"] = stats_ms(traced_ms)  # every commit of the traced run, as ``zenoh``'s
     result = {
         "hop_ms": hops,
         "detection_to_commit_ms": {k: stats_ms(v) for k, v in samples.items()},
+        "detection_to_commit_steps_ms": steps,
         "stage_ms": stage_compute(settings, frame),
         "fusion_ms": {
             **fusion_tick_bench(),  # the whole tick, as the service runs it

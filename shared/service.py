@@ -23,6 +23,7 @@ from typing import TypeVar
 
 import numpy as np
 
+from . import trace
 from .bus import Bus, Publisher
 from .codec import MessageError, decode, encode
 from .keys import Keys
@@ -51,8 +52,12 @@ class Output:
         self.key = publisher.key
 
     def put(self, msg: Message) -> None:
+        start = time.perf_counter() if trace.ENABLED else 0.0
         self._pub.put(encode(msg))
         self._service.counters["published"] += 1
+        if trace.ENABLED:
+            kind = getattr(msg, "kind", None)
+            trace.put(self.key, msg.stamp, start, None if kind is None else str(kind))
 
 
 class Service:
@@ -174,13 +179,17 @@ class Service:
                 self._handler_failed(key)
                 return None
             if asyncio.iscoroutine(result):
-                return self._finish(key, result, t0)
+                return self._finish(key, result, t0, payload, msg.stamp)
             self._processed(t0)
+            if trace.ENABLED:
+                trace.handled(key, payload, msg.stamp, t0)
             return None
 
         return handle
 
-    async def _finish(self, key: str, result: Awaitable[None], t0: float) -> None:
+    async def _finish(
+        self, key: str, result: Awaitable[None], t0: float, payload: bytes, stamp: float
+    ) -> None:
         try:
             await result
         except (MessageError, Rejected) as exc:
@@ -189,6 +198,8 @@ class Service:
             self._handler_failed(key)
         else:
             self._processed(t0)
+            if trace.ENABLED:
+                trace.handled(key, payload, stamp, t0)
 
     def _processed(self, t0: float) -> None:
         self.counters["processed"] += 1

@@ -27,6 +27,7 @@ from pathlib import Path
 import zenoh
 from pydantic import BaseModel, Field
 
+from . import trace
 from .bus import Bus, Publisher, Subscription
 
 log = logging.getLogger(__name__)
@@ -146,9 +147,14 @@ class ZenohBus(Bus):
                 offer(arrived.popleft())
             run_ready()
 
+        tracing = trace.ENABLED  # ``bench latency``'s steps (``shared.trace``); off: one branch
+
         def on_sample(sample: zenoh.Sample) -> None:
             nonlocal handing_over
-            arrived.append((verbatim or str(sample.key_expr), sample.payload.to_bytes()))
+            payload = sample.payload.to_bytes()
+            if tracing:
+                trace.arrived(payload)
+            arrived.append((verbatim or str(sample.key_expr), payload))
             if not handing_over:
                 handing_over = True
                 try:
