@@ -8,10 +8,14 @@ frame they add up exactly to ``total``, the first commit's detection-to-commit t
 
 * ``to_geometry``: the bench's put to geometry's Zenoh callback (transport, wake-up);
 * ``geometry_handover``: the callback to the handler's start (the hand-over into the event loop);
-* ``geometry_handler``: the handler up to its ``ObservationSet``'s put (decode, sync, ``observe``);
+* ``geometry_decode``: the handler's decoding and validation of the ``Detections``;
+* ``geometry_compute``: the rest of the handler up to its ``ObservationSet``'s put (sync,
+  ``observe``, building the message);
 * ``to_patches``: that put (encoding first) to the patch service's callback;
 * ``patches_handover``: the callback to the handler's start;
-* ``patches_handler``: the handler up to the frame's first ``COMMIT`` put (decode, update);
+* ``patches_decode``: the handler's decoding and validation of the ``ObservationSet``;
+* ``patches_compute``: the rest of the handler up to the frame's first ``COMMIT`` put (the
+  update, which builds the events and the patch set);
 * ``to_bench``: that put (encoding first) to the bench's receipt of the event (its own hand-over
   and decode included).
 """
@@ -26,8 +30,8 @@ from typing import Any
 
 from navpatch.bench_fusion import stats_ms
 
-STEPS = ("to_geometry", "geometry_handover", "geometry_handler", "to_patches",
-         "patches_handover", "patches_handler", "to_bench")  # fmt: skip
+STEPS = ("to_geometry", "geometry_handover", "geometry_decode", "geometry_compute", "to_patches",
+         "patches_handover", "patches_decode", "patches_compute", "to_bench")  # fmt: skip
 
 
 def load_traces(directory: Path) -> list[list]:
@@ -61,7 +65,7 @@ def frame_steps(
         commit_put = first_put.get((keys["patch_events"], stamp))
         if geo is None or pat is None or obs_put is None or commit_put is None:
             continue
-        times = (t0, geo[3], geo[4], obs_put, pat[3], pat[4], commit_put, committed)
+        times = (t0, *geo[3:6], obs_put, *pat[3:6], commit_put, committed)
         for name, (a, b) in zip(STEPS, pairwise(times), strict=True):
             out[name].append(b - a)
         out["total"].append(committed - t0)

@@ -171,6 +171,7 @@ class Service:
             t0 = time.perf_counter()
             try:
                 msg = decode(payload, schema)
+                decoded = time.perf_counter() if trace.ENABLED else 0.0
                 result = handler(msg)
             except (MessageError, Rejected) as exc:
                 self.reject(exc.reason, f"{key}: {exc}")
@@ -179,16 +180,16 @@ class Service:
                 self._handler_failed(key)
                 return None
             if asyncio.iscoroutine(result):
-                return self._finish(key, result, t0, payload, msg.stamp)
+                return self._finish(key, result, t0, (payload, msg.stamp, decoded))
             self._processed(t0)
             if trace.ENABLED:
-                trace.handled(key, payload, msg.stamp, t0)
+                trace.handled(key, payload, msg.stamp, t0, decoded)
             return None
 
         return handle
 
     async def _finish(
-        self, key: str, result: Awaitable[None], t0: float, payload: bytes, stamp: float
+        self, key: str, result: Awaitable[None], t0: float, traced: tuple[bytes, float, float]
     ) -> None:
         try:
             await result
@@ -199,7 +200,7 @@ class Service:
         else:
             self._processed(t0)
             if trace.ENABLED:
-                trace.handled(key, payload, stamp, t0)
+                trace.handled(key, traced[0], traced[1], t0, traced[2])
 
     def _processed(self, t0: float) -> None:
         self.counters["processed"] += 1

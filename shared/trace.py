@@ -8,7 +8,8 @@ shell record, on ``time.perf_counter`` (CLOCK_MONOTONIC: one clock for every pro
 * ``arrive``: a Zenoh sample's callback, on Zenoh's thread, before anything else is done with it;
 * ``handle``: each message a ``Service`` handler processed: its key and stamp, its arrival (NaN
   for a bus without arrival times, such as the in-process one), the handler's start (after the
-  hand-over into the loop and the inbox) and its end;
+  hand-over into the loop and the inbox), the end of the message's decoding and validation, and
+  the handler's end;
 * ``put``: each ``Service`` output: key and stamp, before encoding and after the put returned,
   and the message's ``kind`` where it has one (a patch event's COMMIT, REPLACE or REVOKE).
 
@@ -47,10 +48,11 @@ def arrived(payload: bytes) -> None:
     _pending[id(payload)] = time.perf_counter()
 
 
-def handled(key: str, payload: bytes, stamp: float, start: float) -> None:
-    """A handler that started at ``start`` has processed ``payload``'s message, now."""
+def handled(key: str, payload: bytes, stamp: float, start: float, decoded: float) -> None:
+    """A handler that started at ``start`` and had decoded by ``decoded`` has processed
+    ``payload``'s message, now."""
     arrival = _pending.pop(id(payload), math.nan)
-    _records.append(["handle", key, float(stamp), arrival, start, time.perf_counter()])
+    _records.append(["handle", key, float(stamp), arrival, start, decoded, time.perf_counter()])
 
 
 def put(key: str, stamp: float, start: float, kind: str | None = None) -> None:

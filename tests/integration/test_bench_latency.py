@@ -38,9 +38,9 @@ def test_latency_json_keys(tmp_path):
     # the traced peer run: every committing frame's steps, through both service processes
     steps = data["detection_to_commit_steps_ms"]
     assert steps["frames"]["traced"] == steps["frames"]["committing"] >= 2
-    assert {"to_geometry", "geometry_handler", "patches_handler", "to_bench"} <= set(steps)
+    assert {"to_geometry", "geometry_decode", "geometry_compute", "patches_compute"} <= set(steps)
     assert steps["total"]["n"] == steps["frames"]["traced"] and steps["samples"]["n"] >= 4
-    assert all(steps[k]["median"] > 0 for k in ("to_geometry", "geometry_handler", "to_bench"))
+    assert all(steps[k]["median"] > 0 for k in ("to_geometry", "geometry_compute", "to_bench"))
     # issue 15's targets, each beside this run's figure, and the machine's own bare hop
     targets = data["targets"]
     zenoh_median = targets["figures"]["detection_to_commit_ms.zenoh.median"]["value"]

@@ -11,16 +11,18 @@ KEYS = {"detections": "r/det", "observations": "r/obs", "patch_events": "r/ev"}
 S = 30.25  # the frame's stamp
 
 RECORDS = [
-    # geometry: Detections arrived 10.0003, handler from 10.0004, ObservationSet put at 10.0034
-    ["handle", "r/det", S, 10.0003, 10.0004, 10.0036],
+    # geometry: Detections arrived 10.0003, handler from 10.0004, decoded by 10.0007,
+    # ObservationSet put at 10.0034
+    ["handle", "r/det", S, 10.0003, 10.0004, 10.0007, 10.0036],
     ["put", "r/obs", S, 10.0034, 10.0035, None],
-    # patches: arrived 10.0038, handler from 10.0039; a REVOKE put first, then two COMMITs
-    ["handle", "r/obs", S, 10.0038, 10.0039, 10.0070],
+    # patches: arrived 10.0038, handler from 10.0039, decoded by 10.0044; a REVOKE put first,
+    # then two COMMITs
+    ["handle", "r/obs", S, 10.0038, 10.0039, 10.0044, 10.0070],
     ["put", "r/ev", S, 10.0045, 10.0046, "REVOKE"],
     ["put", "r/ev", S, 10.0060, 10.0061, "COMMIT"],
     ["put", "r/ev", S, 10.0063, 10.0064, "COMMIT"],
     # another frame's records, which must not be taken for this one's
-    ["handle", "r/det", 30.5, 11.0, 11.1, 11.2],
+    ["handle", "r/det", 30.5, 11.0, 11.1, 11.15, 11.2],
     ["put", "r/ev", 30.0, 9.0, 9.1, "COMMIT"],
 ]
 FRAME = (S, 10.0000, 10.0066)  # the bench put the Detections at 10.0 and got a COMMIT at 10.0066
@@ -28,9 +30,10 @@ FRAME = (S, 10.0000, 10.0066)  # the bench put the Detections at 10.0 and got a 
 
 def test_the_steps_of_a_frame_worked_out_by_hand():
     steps = frame_steps([FRAME], RECORDS, KEYS)
-    want_ms = {"to_geometry": 0.3, "geometry_handover": 0.1, "geometry_handler": 3.0,
-               "to_patches": 0.4, "patches_handover": 0.1, "patches_handler": 2.1,
-               "to_bench": 0.6, "total": 6.6}  # fmt: skip
+    want_ms = {"to_geometry": 0.3, "geometry_handover": 0.1, "geometry_decode": 0.3,
+               "geometry_compute": 2.7, "to_patches": 0.4, "patches_handover": 0.1,
+               "patches_decode": 0.5, "patches_compute": 1.6, "to_bench": 0.6,
+               "total": 6.6}  # fmt: skip
     assert set(steps) == {*STEPS, "total"}
     for name, ms in want_ms.items():
         assert steps[name] == [pytest.approx(ms * 1e-3, abs=1e-9)], name

@@ -55,7 +55,8 @@ def test_a_handled_and_a_put_message_are_recorded(tracing):
     assert put[:3] == ["put", "t/out", 2.5] and put[3] <= put[4] and put[5] is None
     assert handle[:3] == ["handle", "t/in", 2.5]
     assert math.isnan(handle[3])  # the in-process bus marks no arrival
-    assert handle[4] <= put[3] <= put[4] <= handle[5]  # the put happened inside the handler
+    # decoded, then the put inside the handler
+    assert handle[4] <= handle[5] <= put[3] <= put[4] <= handle[6]
 
 
 def test_an_arrival_is_paired_with_its_own_payload(tracing):
