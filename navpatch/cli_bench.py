@@ -42,6 +42,11 @@ def bench_latency(
     setup_logging("WARNING")
     result = run_latency_bench(out, trials=trials)
     console.print_json(json.dumps(result))
+    steps = result["detection_to_commit_steps_ms"]
+    parts = ", ".join(
+        f"{k} {v['median']:.2f}" for k, v in steps.items() if isinstance(v, dict) and "median" in v
+    )
+    console.print(f"detection to commit, traced peer run, step medians (ms): {parts}")
     targets, quiet = result["targets"], result["targets"]["machine"]
     for path, t in targets["figures"].items():
         mark = "met" if t["met"] else "NOT met"
