@@ -45,7 +45,7 @@ import numpy as np
 from navpatch.bench_fusion import fusion_tick_bench, stats_ms
 from navpatch.bench_hop import hop_bench
 from navpatch.bench_stages import FRAME_SPACING_S, fusion_time, stage_compute
-from navpatch.bench_steps import load_traces, steps_ms
+from navpatch.bench_steps import fresh_trace_dir, load_traces, steps_ms
 from navpatch.bench_targets import verdict
 from navpatch.nodes import build_node
 from navpatch.plots import SAMPLES_KEY, latency_png, optional
@@ -205,7 +205,7 @@ async def _zenoh(
     from navpatch.shared.zenoh_bus import ZenohBus
 
     logs = out / f"logs_{mode}"
-    env = {} if traced is None else {trace.ENV: str(out / f"trace_{mode}")}
+    env = {} if traced is None else {trace.ENV: str(fresh_trace_dir(out / f"trace_{mode}"))}
     services = ("geometry", "patches")
     with Launcher(services=services, log_dir=logs, zenoh_mode=mode, extra_env=env) as up:
         await asyncio.to_thread(up.wait_ready, 60.0)

@@ -34,6 +34,14 @@ STEPS = ("to_geometry", "geometry_handover", "geometry_decode", "geometry_comput
          "patches_handover", "patches_decode", "patches_compute", "to_bench")  # fmt: skip
 
 
+def fresh_trace_dir(directory: Path) -> Path:
+    """``directory`` with no ``trace-*.json`` left from an earlier run into the same ``--out``:
+    the benchmark's stamps repeat from run to run, so a stale record would match a frame."""
+    for path in Path(directory).glob("trace-*.json"):
+        path.unlink()
+    return Path(directory)
+
+
 def load_traces(directory: Path) -> list[list]:
     """Every record of every ``trace-*.json`` in ``directory`` (one per traced process)."""
     out: list[list] = []

@@ -5,9 +5,9 @@ as ``detection_to_commit_steps_ms``; this module is the recorder behind it. With
 ``NAVPATCH_TRACE_DIR`` set in a process's environment when it starts, the bus and the service
 shell record, on ``time.perf_counter`` (CLOCK_MONOTONIC: one clock for every process on Linux):
 
-* ``arrive``: a Zenoh sample's callback, on Zenoh's thread, before anything else is done with it;
-* ``handle``: each message a ``Service`` handler processed: its key and stamp, its arrival (NaN
-  for a bus without arrival times, such as the in-process one), the handler's start (after the
+* ``handle``: each message a ``Service`` handler processed: its key and stamp, its arrival (the
+  entry of its Zenoh sample's callback, on Zenoh's thread, before anything else is done with it;
+  NaN for a bus without arrival times, such as the in-process one), the handler's start (after the
   hand-over into the loop and the inbox), the end of the message's decoding and validation, and
   the handler's end;
 * ``put``: each ``Service`` output: key and stamp, before encoding and after the put returned,

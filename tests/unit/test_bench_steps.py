@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from navpatch.bench_steps import STEPS, frame_steps, steps_ms
+from navpatch.bench_steps import STEPS, frame_steps, fresh_trace_dir, load_traces, steps_ms
 
 KEYS = {"detections": "r/det", "observations": "r/obs", "patch_events": "r/ev"}
 S = 30.25  # the frame's stamp
@@ -52,3 +52,12 @@ def test_a_frame_missing_a_record_is_left_out_and_counted():
 def test_a_run_with_no_traced_frame_is_an_error():
     with pytest.raises(RuntimeError, match="none of 1 committing frames"):
         steps_ms([FRAME], [], KEYS)
+
+
+def test_a_trace_dir_reused_keeps_no_stale_records(tmp_path):
+    stale = '{"argv": [], "records": [["put", "k", 1.0, 0, 0, null]]}'
+    (tmp_path / "trace-1.json").write_text(stale)
+    (tmp_path / "config.json").write_text("{}")
+    assert load_traces(fresh_trace_dir(tmp_path)) == []
+    assert (tmp_path / "config.json").exists()
+    assert fresh_trace_dir(tmp_path / "new") == tmp_path / "new"  # not there yet: nothing to do
